@@ -1,0 +1,283 @@
+"""The one configuration object shared by the model, the RTL generator, the simulators and sweeps."""
+
+import dataclasses
+import json
+import math
+import tomllib
+from pathlib import Path
+
+__all__ = ["OrbConfig", "ConfigError"]
+
+
+class ConfigError(ValueError):
+    """A configuration value, file or override is invalid.
+
+    A subclass of :class:`ValueError`, so callers may catch either.
+    """
+
+
+_SCORES = ("opencv", "sad")
+_GAUSSIAN_NAMES = ("opencv", "float")
+_GAUSSIAN_Q = range(6, 17)      # kernel sum 2^q per axis
+_PIXELS_PER_CLOCK = (1, 2, 4, 8)
+_BOOL_WORDS = {"true": True, "1": True, "yes": True, "on": True,
+               "false": False, "0": False, "no": False, "off": False}
+
+
+@dataclasses.dataclass(frozen=True)
+class OrbConfig:
+    """Parameters of one ORB accelerator.
+
+    Every field is validated at construction; a bad value raises :class:`ConfigError`
+    (a :class:`ValueError`) whose message names the field, the value and what is allowed.
+
+    Parameters
+    ----------
+    width, height : int
+        Frame size in pixels, 64..4096 and 64..4096.
+    pixels_per_clock : int
+        Pixels per input beat: 1, 2, 4 or 8.
+    fast_arc : int
+        Contiguous ring pixels needed for a corner, 9..12.
+    threshold_high : int
+        FAST threshold of the strong pass, 1..254.
+    threshold_low : int
+        FAST threshold of the weak pass, 1..``threshold_high``.
+    cell_size : int
+        Side of the square cells of the dual-threshold filter, 0 or 8..min(width, height).
+        0 disables the filter: plain FAST at ``threshold_high``.
+    score : str
+        ``"opencv"`` (largest threshold at which the pixel is a corner) or ``"sad"`` (sum of the
+        16 absolute ring differences).
+    blur_before_fast : bool
+        Run FAST (and so NMS) on the blurred image instead of the raw one.
+    gaussian : str or int
+        Descriptor blur: ``"opencv"`` (the integer kernel of ``cv2.GaussianBlur``), an integer
+        ``q`` in 6..16 (kernel of sigma 2 quantised to sum ``2**q`` per axis) or ``"float"``
+        (floating-point reference only).
+    angle_bins : int or None
+        Orientation bins of the steered pattern, 4..360; ``None`` selects continuous angles
+        (floating-point reference only).
+    cordic_iterations : int or None
+        CORDIC micro-rotations, 4..24; ``None`` derives the smallest count that resolves the bins
+        (see :attr:`cordic_stages`).
+    border : int
+        Keypoints need ``border <= x < width - border`` and the same for y; 21..min(w, h)//2 - 1.
+    band_capacity : int or None
+        Candidate keypoints one band of cells can hold, 1..65536; ``None`` derives it
+        (see :attr:`band_depth`).
+    """
+
+    width: int = 640
+    height: int = 480
+    pixels_per_clock: int = 1
+    fast_arc: int = 9
+    threshold_high: int = 20
+    threshold_low: int = 7
+    cell_size: int = 32
+    score: str = "opencv"
+    blur_before_fast: bool = False
+    gaussian: str | int = "opencv"
+    angle_bins: int | None = 32
+    cordic_iterations: int | None = None
+    border: int = 31
+    band_capacity: int | None = None
+
+    def __post_init__(self):
+        def fail(name, allowed):
+            raise ConfigError(f"{name} must be {allowed}, not {getattr(self, name)!r}")
+
+        def integer(name, lo, hi, allow_none=False):
+            v = getattr(self, name)
+            if v is None and allow_none:
+                return
+            if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+                fail(name, f"an integer in {lo}..{hi}" + (" or None" if allow_none else ""))
+
+        integer("width", 64, 4096)
+        integer("height", 64, 4096)
+        if self.pixels_per_clock not in _PIXELS_PER_CLOCK or isinstance(self.pixels_per_clock, bool):
+            fail("pixels_per_clock", "one of 1, 2, 4, 8")
+        if self.width % self.pixels_per_clock:
+            raise ConfigError(f"width must be a multiple of pixels_per_clock "
+                              f"({self.pixels_per_clock}), not {self.width}")
+        integer("fast_arc", 9, 12)
+        integer("threshold_high", 1, 254)
+        integer("threshold_low", 1, self.threshold_high)
+        if self.cell_size != 0:
+            integer("cell_size", 8, min(self.width, self.height))
+        elif isinstance(self.cell_size, bool) or not isinstance(self.cell_size, int):
+            fail("cell_size", f"0 or an integer in 8..{min(self.width, self.height)}")
+        if self.score not in _SCORES:
+            fail("score", "'opencv' or 'sad'")
+        if not isinstance(self.blur_before_fast, bool):
+            fail("blur_before_fast", "True or False")
+        g = self.gaussian
+        if isinstance(g, bool) or not (g in _GAUSSIAN_NAMES or (isinstance(g, int) and g in _GAUSSIAN_Q)):
+            fail("gaussian", f"'opencv', 'float' or an integer q in {_GAUSSIAN_Q.start}..{_GAUSSIAN_Q.stop - 1}")
+        integer("angle_bins", 4, 360, allow_none=True)
+        integer("cordic_iterations", 4, 24, allow_none=True)
+        integer("border", 21, min(self.width, self.height) // 2 - 1)
+        integer("band_capacity", 1, 65536, allow_none=True)
+
+    # -- derived, read-only parameters: the one place each is computed ---------------------------
+
+    @property
+    def exact(self):
+        """Whether this configuration is bit-exact (integer blur and binned angles)."""
+        return self.gaussian != "float" and self.angle_bins is not None
+
+    def require_exact(self, what="the bit-exact model"):
+        """Raise :class:`ConfigError` unless the configuration is bit-exact."""
+        if self.gaussian == "float":
+            raise ConfigError(f"gaussian='float' is for the floating-point reference only; "
+                              f"{what} needs 'opencv' or an integer q")
+        if self.angle_bins is None:
+            raise ConfigError(f"angle_bins=None is for the floating-point reference only; "
+                              f"{what} needs an integer in 4..360")
+
+    @property
+    def effective_low(self):
+        """Threshold of the corner map that NMS sees: ``threshold_low``, or ``threshold_high``
+        when the cell filter is off."""
+        return self.threshold_low if self.cell_size else self.threshold_high
+
+    @property
+    def cordic_stages(self):
+        """CORDIC micro-rotations used: ``cordic_iterations`` or the derived default.
+
+        The default is ``bin_bits + 4``: after n stages the angle is within atan(2^-(n-1)) of the
+        true one, which is then about 1/50 of a bin.
+        """
+        if self.cordic_iterations is not None:
+            return self.cordic_iterations
+        return min(self.bin_bits + 4, 24)
+
+    @property
+    def cordic_guard(self):
+        """Bits the moments are shifted left by before the first CORDIC stage (8), so that the
+        truncating shifts of later stages lose nothing of the angle of real moments."""
+        return 8
+
+    @property
+    def cordic_frac(self):
+        """Fraction bits of the CORDIC angle accumulator, which counts in bins (12)."""
+        return 12
+
+    @property
+    def band_depth(self):
+        """Candidate keypoints one band of cells holds: ``band_capacity`` or the derived default.
+
+        The default is the power of two at or above ``width * cell_size / 32`` (one candidate per
+        32 pixels of a band, about three times the densest bundled photograph), 16 when the
+        cell filter is off (the band buffer is then only an output FIFO).
+        """
+        if self.band_capacity is not None:
+            return self.band_capacity
+        if not self.cell_size:
+            return 16
+        need = max(1, self.width * self.cell_size // 32)
+        return 1 << (need - 1).bit_length()
+
+    @property
+    def x_bits(self):
+        """Bits of a column index."""
+        return max(1, (self.width - 1).bit_length())
+
+    @property
+    def y_bits(self):
+        """Bits of a row index."""
+        return max(1, (self.height - 1).bit_length())
+
+    @property
+    def score_bits(self):
+        """Bits of a corner score: 8 for ``"opencv"`` (0..254), 12 for ``"sad"`` (0..4080)."""
+        return 8 if self.score == "opencv" else 12
+
+    @property
+    def bin_bits(self):
+        """Bits of an angle bin."""
+        return max(1, ((self.angle_bins or 360) - 1).bit_length())
+
+    # -- I/O --------------------------------------------------------------------------------------
+
+    def to_dict(self):
+        """Return the fields as a plain dictionary (JSON- and TOML-compatible apart from None)."""
+        return dataclasses.asdict(self)
+
+    def replace(self, **changes):
+        """Return a copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def from_dict(cls, data, source="configuration"):
+        """Build a configuration from a mapping, rejecting unknown names."""
+        if not isinstance(data, dict):
+            raise ConfigError(f"{source} must be a table of fields, not {type(data).__name__}")
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ConfigError(f"{source}: unknown field {unknown[0]!r}; fields are {', '.join(sorted(names))}")
+        # TOML has no null: the string "none"/"derived" stands for None where a field allows it.
+        fixed = {k: (None if isinstance(v, str) and v.lower() in ("none", "derived")
+                     and k in ("angle_bins", "cordic_iterations", "band_capacity") else v)
+                 for k, v in data.items()}
+        return cls(**fixed)
+
+    @classmethod
+    def load(cls, path):
+        """Load a configuration from a ``.toml`` or ``.json`` file."""
+        path = Path(path)
+        try:
+            text = path.read_bytes()
+        except OSError as e:
+            raise ConfigError(f"cannot read configuration {path}: {e.strerror}") from None
+        try:
+            if path.suffix.lower() == ".toml":
+                data = tomllib.loads(text.decode())
+            elif path.suffix.lower() == ".json":
+                data = json.loads(text)
+            else:
+                raise ConfigError(f"configuration {path} must end in .toml or .json")
+        except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise ConfigError(f"configuration {path} is not valid {path.suffix[1:].upper()}: {e}") from None
+        # Accept either a bare table or one under [orbacc].
+        if isinstance(data, dict) and set(data) == {"orbacc"}:
+            data = data["orbacc"]
+        return cls.from_dict(data, source=str(path))
+
+    def with_overrides(self, items):
+        """Return a copy with ``name=value`` strings applied (the CLI's ``--set``)."""
+        types = {f.name: f.type for f in dataclasses.fields(self)}
+        changes = {}
+        for item in items:
+            name, sep, text = item.partition("=")
+            name = name.strip()
+            if not sep or not name:
+                raise ConfigError(f"--set needs name=value, not {item!r}")
+            if name not in types:
+                raise ConfigError(f"--set: unknown field {name!r}; fields are {', '.join(sorted(types))}")
+            changes[name] = _parse_value(name, text.strip(), getattr(self, name))
+        return self.replace(**changes)
+
+
+def _parse_value(name, text, current):
+    """Turn the text of one ``--set`` value into the field's type."""
+    low = text.lower()
+    if name == "blur_before_fast":
+        if low not in _BOOL_WORDS:
+            raise ConfigError(f"blur_before_fast must be true or false, not {text!r}")
+        return _BOOL_WORDS[low]
+    if name in ("score",):
+        return text
+    if name == "gaussian":
+        try:
+            return int(text)
+        except ValueError:
+            return text
+    if name in ("angle_bins", "cordic_iterations", "band_capacity") and low in ("none", "derived"):
+        return None
+    try:
+        return int(text, 0)
+    except ValueError:
+        raise ConfigError(f"{name} must be an integer, not {text!r}") from None
