@@ -18,7 +18,7 @@ import numpy as np
 
 from .pattern import load_pattern
 
-__all__ = ["REACH", "steer", "lut", "describe"]
+__all__ = ["REACH", "steer", "lut", "describe", "describe_binned"]
 
 #: Largest |offset| of a steered point; the patch is (2*REACH+1) pixels square.
 REACH = 18
@@ -57,6 +57,13 @@ def lut(bins):
     return table
 
 
+def _sample(blurred, y, x, off1, off2):
+    """Compare blurred pixels at flat offsets ``off1`` and ``off2`` (N, 256) from each keypoint."""
+    flat = np.ascontiguousarray(blurred).ravel()
+    base = (np.asarray(y, np.int32) * blurred.shape[1] + np.asarray(x, np.int32))[:, None]
+    return np.packbits(flat.take(base + off1) < flat.take(base + off2), axis=1, bitorder="little")
+
+
 def describe(blurred, y, x, points):
     """Sample the blurred image with steered pairs and pack the bits.
 
@@ -73,9 +80,18 @@ def describe(blurred, y, x, points):
     numpy.ndarray of uint8, shape (N, 32)
     """
     w = blurred.shape[1]
-    flat = np.ascontiguousarray(blurred).ravel()
-    base = np.asarray(y, np.int64) * w + np.asarray(x, np.int64)
-    pts = np.asarray(points, np.int64)
-    i1 = flat.take(base[:, None] + pts[:, :, 1] * w + pts[:, :, 0])
-    i2 = flat.take(base[:, None] + pts[:, :, 3] * w + pts[:, :, 2])
-    return np.packbits(i1 < i2, axis=1, bitorder="little")
+    p = np.asarray(points, np.int32)
+    return _sample(blurred, y, x, p[:, :, 1] * w + p[:, :, 0], p[:, :, 3] * w + p[:, :, 2])
+
+
+@functools.cache
+def _lut_offsets(bins, width):
+    p = lut(bins).astype(np.int32)
+    return p[:, :, 1] * width + p[:, :, 0], p[:, :, 3] * width + p[:, :, 2]
+
+
+def describe_binned(blurred, y, x, bins, angle_bins):
+    """Same as :func:`describe` with the rotation-table row of each keypoint's bin."""
+    off1, off2 = _lut_offsets(angle_bins, blurred.shape[1])
+    b = np.asarray(bins, np.intp)
+    return _sample(blurred, y, x, off1[b], off2[b])

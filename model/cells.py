@@ -12,10 +12,13 @@ cell has a strong candidate is decided over all its candidates, including those 
 buffer had no room for, so the decision is the same as without overflow. It is known only when
 the band is complete, so survivors leave in raster order band by band.
 
-**Band buffer.** Holds the first ``config.band_depth`` candidates of each band in raster order
-(strong and weak alike, since a weak one may still survive); later candidates of that band are
-dropped and counted in the footer's ``overflow``. A kept candidate survives when it is strong or
-its cell has no strong candidate. Survivors are exactly the kept candidates that pass the rule.
+**Band buffer.** A candidate is *admitted* when it is strong, or when no strong candidate of
+its cell comes before it in raster order (a weak one after a strong one of its cell can never
+survive, so it takes no room). The buffer holds the first ``config.band_depth`` admitted
+candidates of each band in raster order; later admitted candidates of that band are dropped
+and counted in the footer's ``overflow``. A kept candidate survives when it is strong or its
+cell has no strong candidate. Survivors are exactly the kept candidates that pass the rule, so
+without overflow the result is the plain rule.
 
 With ``cell_size = 0`` there are no cells: every candidate is strong (NMS ran at
 ``threshold_high``) and every candidate survives; nothing overflows in the model (the hardware
@@ -47,19 +50,23 @@ def select(y, x, strong, config):
     -------
     survive : numpy.ndarray of bool, shape (N,)
     overflow : int
-        Candidates dropped for lack of room in the band buffer.
+        Admitted candidates dropped for lack of room in the band buffer.
     """
     n = len(y)
     cs = config.cell_size
     if not cs or n == 0:
         return np.ones(n, bool), 0
     band = np.asarray(y) // cs
-    # Rank of each candidate within its band (raster order is band-major).
-    first = np.searchsorted(band, band, side="left")
-    kept = (np.arange(n) - first) < config.band_depth
     cells_x = -(-config.width // cs)
     cell = band * cells_x + np.asarray(x) // cs
-    has_strong = np.zeros(band.max() * cells_x + cells_x, bool)
-    has_strong[cell[strong]] = True
-    survive = kept & (strong | ~has_strong[cell])
-    return survive, int(n - kept.sum())
+    index = np.arange(n)
+    first_strong = np.full(band.max() * cells_x + cells_x, n)
+    np.minimum.at(first_strong, cell[strong], index[strong])
+    admitted = strong | (index < first_strong[cell])
+    # Rank of each admitted candidate among the admitted ones of its band (bands are contiguous).
+    rank = np.cumsum(admitted) - 1
+    band_start = np.searchsorted(band, band, side="left")
+    before = np.concatenate([[0], np.cumsum(admitted)])[band_start]
+    kept = admitted & (rank - before < config.band_depth)
+    survive = kept & (strong | (first_strong[cell] == n))
+    return survive, int(admitted.sum() - kept.sum())

@@ -166,18 +166,18 @@ class OrbConfig:
 
     @property
     def band_depth(self):
-        """Candidate keypoints one band of cells holds: ``band_capacity`` or the derived default.
+        """Admitted candidates one band of cells holds: ``band_capacity`` or the derived default.
 
-        The default is the power of two at or above ``width * cell_size / 32`` (one candidate per
-        32 pixels of a band, about three times the densest bundled photograph), 16 when the
-        cell filter is off (the band buffer is then only an output FIFO).
+        The default is ``width * cell_size / 16`` rounded up to a multiple of 256: one admitted
+        candidate per 16 pixels of a band. The densest bundled photograph, scikit-image's grass,
+        admits at most 852 candidates in one 512 x 32 band at thresholds 20/7 (1024 fit). 16 when the cell filter is off (the band buffer
+        is then only an output FIFO).
         """
         if self.band_capacity is not None:
             return self.band_capacity
         if not self.cell_size:
             return 16
-        need = max(1, self.width * self.cell_size // 32)
-        return 1 << (need - 1).bit_length()
+        return -(-self.width * self.cell_size // (16 * 256)) * 256
 
     @property
     def x_bits(self):

@@ -18,6 +18,8 @@ Widths and rules, which the RTL implements exactly:
   its arc score is ``>= threshold_high``.
 """
 
+import functools
+
 import numpy as np
 
 __all__ = ["RING", "arc_score", "sad_score", "Corners", "detect"]
@@ -28,13 +30,16 @@ RING = ((0, 3), (1, 3), (2, 2), (3, 1), (3, 0), (3, -1), (2, -2), (1, -3),
 
 
 def _arc_min(d, arc):
-    """Minimum of ``d`` over each of the 16 wrapping arcs of length ``arc`` (9..16), shape (K, 16)."""
-    dd = np.concatenate([d, d[:, :arc - 1]], axis=1)
-    m = np.minimum(dd[:, :-1], dd[:, 1:])           # windows of 2
-    m = np.minimum(m[:, :-2], m[:, 2:])             # windows of 4
-    m = np.minimum(m[:, :-4], m[:, 4:])             # windows of 8
+    """Minimum of ``d`` over each of the 16 wrapping arcs of length ``arc`` (9..16).
+
+    ``d`` has the ring on its first axis, shape (16, K); so does the result.
+    """
+    dd = np.concatenate([d, d[:arc - 1]])
+    m = np.minimum(dd[:-1], dd[1:])                 # windows of 2
+    m = np.minimum(m[:-2], m[2:])                   # windows of 4
+    m = np.minimum(m[:-4], m[4:])                   # windows of 8
     # Two windows of 8 starting at k and k+arc-8 cover the arc k..k+arc-1 exactly.
-    return np.minimum(m[:, :16], m[:, arc - 8:arc + 8])
+    return np.minimum(m[:16], m[arc - 8:arc + 8])
 
 
 def arc_score(ring, centre, arc):
@@ -54,9 +59,9 @@ def arc_score(ring, centre, arc):
     numpy.ndarray of int16, shape (K,)
         ``max(max_k min_arc d, max_k min_arc -d) - 1``; corner at t exactly when ``>= t``.
     """
-    d = ring.astype(np.int16) - np.asarray(centre, np.int16)[:, None]
-    bright = _arc_min(d, arc).max(axis=1)
-    dark = _arc_min(-d, arc).max(axis=1)
+    d = np.asarray(ring, np.int16).T - np.asarray(centre, np.int16)[None, :]
+    bright = _arc_min(d, arc).max(axis=0)
+    dark = _arc_min(-d, arc).max(axis=0)
     return (np.maximum(bright, dark) - 1).astype(np.int16)
 
 
@@ -86,37 +91,48 @@ class Corners:
         return len(self.y)
 
 
-_STRIP = 8192
+_STRIP = 65536
+
+
+@functools.cache
+def _runs(arc):
+    """Table over all 16-bit ring masks: whether the mask has ``arc`` contiguous bits, wrapping."""
+    m = np.arange(1 << 16, dtype=np.uint32)
+    m |= m << 16                                     # unroll the ring once so runs can wrap
+    r = m & (m >> 1)                                 # runs of 2
+    r &= r >> 2                                      # runs of 4
+    r &= r >> 4                                      # runs of 8
+    r &= r >> (arc - 8)                              # two runs of 8 cover an arc of 9..12
+    return (r & 0xFFFF) != 0
 
 
 def _segment_test(img, t, arc):
     """Return the flat indices of the tested pixels that are corners at ``t``.
 
     Works on contiguous flat slices of the 8-bit image (row wrap-around lands only on the
-    columns that are not tested, which are masked off). ``centre + t`` and ``centre - t``
-    saturate at 255 and 0, where no ring pixel can pass anyway.
+    columns that are not tested, which are masked off): each side's 16 comparisons are packed
+    into a 16-bit mask and a table says whether the mask holds a long enough run.
+    ``centre + t`` and ``centre - t`` saturate at 255 and 0, where no ring pixel can pass anyway.
     """
     h, w = img.shape
     flat = img.ravel()
     lo_i, hi_i = 3 * w + 3, (h - 3) * w - 3          # (3, 3) .. (w-4, h-4)
     offsets = [dy * w + dx for dx, dy in RING]
+    runs = _runs(arc)
     found = np.empty(hi_i - lo_i, bool)
-    # Strips small enough to stay in cache: the many temporaries then cost no page faults.
+    # Strips small enough to stay in cache: the temporaries then cost no page faults.
     for a in range(lo_i, hi_i, _STRIP):
         b = min(a + _STRIP, hi_i)
         c = flat[a:b]
         hi = np.minimum(c, 255 - t) + np.uint8(t)
         lo = np.maximum(c, t) - np.uint8(t)
-        planes = [flat[a + o:b + o] for o in offsets]
-        hit = np.zeros(b - a, bool)
-        for side in ([p > hi for p in planes], [p < lo for p in planes]):
-            side = side + side[:arc - 1]                 # unroll so that arcs can wrap
-            r = [x & y for x, y in zip(side, side[1:])]  # runs of 2
-            r = [x & y for x, y in zip(r, r[2:])]        # runs of 4
-            r = [x & y for x, y in zip(r, r[4:])]        # runs of 8
-            for k in range(16):                          # two runs of 8 cover an arc of 9..12
-                hit |= r[k] & r[k + arc - 8]
-        found[a - lo_i:b - lo_i] = hit
+        bright = np.zeros(b - a, np.uint16)
+        dark = np.zeros(b - a, np.uint16)
+        for k, o in enumerate(offsets):
+            p = flat[a + o:b + o]
+            bright |= np.left_shift(p > hi, k, dtype=np.uint16)
+            dark |= np.left_shift(p < lo, k, dtype=np.uint16)
+        found[a - lo_i:b - lo_i] = runs[bright] | runs[dark]
     full = np.zeros(h * w, bool)
     full[lo_i:hi_i] = found
     full.reshape(h, w)[:, np.r_[0:3, w - 3:w]] = False
@@ -144,7 +160,7 @@ def detect(image, config):
     ys, xs = ys.astype(np.int32), xs.astype(np.int32)
     flat = img.ravel()
     ring_off = np.array([dy * w + dx for dx, dy in RING], np.int64)
-    ring = flat[base[:, None] + ring_off[None, :]]
+    ring = flat[ring_off[:, None] + base[None, :]].T
     centre = flat[base]
     arc = arc_score(ring, centre, config.fast_arc)
     score = arc if config.score == "opencv" else sad_score(ring, centre)

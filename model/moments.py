@@ -38,11 +38,15 @@ def moments(image, y, x):
     -------
     (numpy.ndarray of int64, numpy.ndarray of int64)
     """
-    img = np.asarray(image).astype(np.int64)
+    img = np.asarray(image)
     h, w = img.shape
-    zero = np.zeros((h, 1), np.int64)
-    s = np.concatenate([zero, np.cumsum(img, axis=1)], axis=1).ravel()
-    t = np.concatenate([zero, np.cumsum(img * np.arange(w), axis=1)], axis=1).ravel()
+    # Row prefix sums of I and x*I; int32 holds them up to width 2900.
+    acc = np.int32 if 255 * w * w < 2 ** 31 else np.int64
+    s = np.zeros((h, w + 1), acc)
+    t = np.zeros((h, w + 1), acc)
+    np.cumsum(img, axis=1, dtype=acc, out=s[:, 1:])
+    np.cumsum(img * np.arange(w, dtype=acc), axis=1, out=t[:, 1:])
+    s, t = s.ravel(), t.ravel()
     y = np.asarray(y, np.int64)[:, None]
     x = np.asarray(x, np.int64)[:, None]
     v = np.arange(-RADIUS, RADIUS + 1)[None, :]
@@ -51,6 +55,6 @@ def moments(image, y, x):
     right, left = row + x + r + 1, row + x - r
     seg_s = s[right] - s[left]
     seg_t = t[right] - t[left]
-    m10 = (seg_t - x * seg_s).sum(axis=1)
-    m01 = (v * seg_s).sum(axis=1)
+    m10 = (seg_t - x * seg_s).sum(axis=1, dtype=np.int64)
+    m01 = (v * seg_s).sum(axis=1, dtype=np.int64)
     return m10, m01

@@ -114,7 +114,7 @@ def extract(image, config):
     y, x, score, strong, footer = candidates(img, blurred, config)
     m10, m01 = moments.moments(img, y, x)
     bins = cordic.to_bin(m10, m01, config)
-    desc = brief.describe(blurred, y, x, brief.lut(config.angle_bins)[bins])
+    desc = brief.describe_binned(blurred, y, x, bins, config.angle_bins)
     n = len(y)
     return Features(x=x.astype(np.int32), y=y.astype(np.int32), score=score.astype(np.int32),
                     angle_bin=bins.astype(np.int32), strong=strong, level=np.zeros(n, np.int32),
