@@ -96,7 +96,8 @@ class OrbConfig:
 
         integer("width", 64, 4096)
         integer("height", 64, 4096)
-        if self.pixels_per_clock not in _PIXELS_PER_CLOCK or isinstance(self.pixels_per_clock, bool):
+        ppc = self.pixels_per_clock
+        if isinstance(ppc, bool) or not isinstance(ppc, int) or ppc not in _PIXELS_PER_CLOCK:
             fail("pixels_per_clock", "one of 1, 2, 4, 8")
         if self.width % self.pixels_per_clock:
             raise ConfigError(f"width must be a multiple of pixels_per_clock "
@@ -277,7 +278,9 @@ def _parse_value(name, text, current):
             return text
     if name in ("angle_bins", "cordic_iterations", "band_capacity") and low in ("none", "derived"):
         return None
-    try:
-        return int(text, 0)
-    except ValueError:
-        raise ConfigError(f"{name} must be an integer, not {text!r}") from None
+    for base in (10, 0):
+        try:
+            return int(text, base)
+        except ValueError:
+            pass
+    raise ConfigError(f"{name} must be an integer, not {text!r}")
