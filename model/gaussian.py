@@ -49,16 +49,21 @@ def kernel(gaussian):
     return tuple(taps), q
 
 
-def _separable(img, taps, dtype):
-    p = np.pad(img.astype(dtype), RADIUS, mode="reflect")    # numpy's "reflect" is reflect-101
+def _separable(img, taps, q):
+    """Exact integer sum of the separable kernel over the reflect-101 padded image."""
+    # The row pass fits 16 bits up to q = 8 (255 * 2**8 < 2**16); narrower words are faster.
+    row_t = np.uint16 if q <= 8 else np.uint32
+    col_t = np.uint32 if 8 + 2 * q <= 32 else np.uint64
+    p = np.pad(img, RADIUS, mode="reflect").astype(row_t)    # numpy's "reflect" is reflect-101
     h, w = img.shape
     # Symmetric kernel: add mirrored taps first, then multiply once per distinct coefficient.
-    row = p[:, 3:3 + w] * dtype(taps[3])
+    row = p[:, 3:3 + w] * row_t(taps[3])
     for i in range(3):
-        row += (p[:, i:i + w] + p[:, 6 - i:6 - i + w]) * dtype(taps[i])
-    col = row[3:3 + h] * dtype(taps[3])
+        row += (p[:, i:i + w] + p[:, 6 - i:6 - i + w]) * row_t(taps[i])
+    row = row.astype(col_t)
+    col = row[3:3 + h] * col_t(taps[3])
     for i in range(3):
-        col += (row[i:i + h] + row[6 - i:6 - i + h]) * dtype(taps[i])
+        col += (row[i:i + h] + row[6 - i:6 - i + h]) * col_t(taps[i])
     return col
 
 
@@ -76,9 +81,10 @@ def blur(image, gaussian="opencv"):
     numpy.ndarray of uint8, shape (H, W)
     """
     taps, q = kernel(gaussian)
-    dtype = np.int32 if 8 + 2 * q < 31 else np.int64
-    v = _separable(np.asarray(image), taps, dtype)
-    return ((v + (1 << (2 * q - 1))) >> (2 * q)).astype(np.uint8)
+    v = _separable(np.asarray(image), taps, q)
+    v += v.dtype.type(1 << (2 * q - 1))
+    v >>= v.dtype.type(2 * q)
+    return v.astype(np.uint8)
 
 
 def blur_float(image):
