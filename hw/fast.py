@@ -5,12 +5,11 @@ from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
 from ..model import fast as model_fast
-from ..model.config import OrbConfig
+from ..model.config import PIXEL_BITS, OrbConfig
 
 __all__ = ["Fast"]
 
 #: Bits of a pixel and of a one-sided ring difference.
-PIXEL_BITS = 8
 #: Ring pixels.
 RING_SIZE = len(model_fast.RING)
 

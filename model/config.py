@@ -6,7 +6,10 @@ import math
 import tomllib
 from pathlib import Path
 
-__all__ = ["OrbConfig", "ConfigError"]
+__all__ = ["OrbConfig", "ConfigError", "PIXEL_BITS"]
+
+#: Bits of one input pixel (8-bit grey).
+PIXEL_BITS = 8
 
 
 class ConfigError(ValueError):
