@@ -16,8 +16,9 @@ down, as ``cv2.ORB`` measures it. Steps, all in two's-complement integers:
    where ``A[i] = round(atan(2**-i) * B / (2*pi) * 2**F)`` (:func:`angle_table`, round half
    to even).
 4. ``bin = ((z + 2**(F-1)) >> F) mod B``: the angle rounded half up to the nearest bin, so a
-   CORDIC angle exactly half-way lands in the upper bin; the result is in -B/4-1 .. 3B/4 before
-   the modulo, so the hardware adds B to a negative value and nothing else.
+   CORDIC angle exactly half-way lands in the upper bin. The stages turn the folded vector by at
+   most 99.9 degrees, so before the modulo the value lies in -B .. B-1 (about -B/4 .. 3B/4 with
+   enough stages), and the hardware adds B to a negative value and nothing else.
 
 Widths: x and y need ``MOMENT_BITS + G + 3`` bits (the CORDIC gain is below 1.65 and the fold
 adds no bit); z needs ``bin_bits + F + 2``.
