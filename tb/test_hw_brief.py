@@ -11,16 +11,14 @@ tags come in runs of consecutive beats. Without simulation: the generated wiring
 every row of ``lut(B)`` for several B, the resource counts, errors and Verilog conversion.
 """
 
-import gc
-import warnings
 
 import numpy as np
 import pytest
 import skimage.data
 from amaranth.back import verilog
-from amaranth.hdl import UnusedElaboratable
 from amaranth.sim import Simulator
 
+from hwsim import raises
 from orbacc.hw.brief import PAIRS, SIDE, Brief
 from orbacc.model import OrbConfig
 from orbacc.model import brief as model
@@ -36,19 +34,6 @@ def _config(bins):
 @pytest.fixture(scope="module")
 def blurred():
     return gaussian.blur(skimage.data.camera(), "opencv")
-
-
-def raises(error, message, build):
-    """Check that ``build()`` raises ``error`` matching ``message``.
-
-    A constructor that raises leaves a half-built elaboratable, which warns when collected;
-    collect it here, where that warning is expected.
-    """
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UnusedElaboratable)
-        with pytest.raises(error, match=message):
-            build()
-        gc.collect()
 
 
 def _pack(pixels):

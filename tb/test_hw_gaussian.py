@@ -8,18 +8,16 @@ sums; all 0; single bright and dark pixels; a 0/255 checkerboard). Then the chai
 LineBuffer(rows=7) -> Gaussian on two photograph frames back to back.
 """
 
-import gc
 import re
-import warnings
 
 import numpy as np
 import pytest
 import skimage.data
 from amaranth.back import rtlil, verilog
-from amaranth.hdl import Elaboratable, Module, UnusedElaboratable
-from amaranth.sim import Simulator
+from amaranth.hdl import Elaboratable, Module
 
-from orbacc.hw.gaussian import PIXEL_BITS, TAPS, Gaussian, csd
+from hwsim import pack, raises, run, unpack
+from orbacc.hw.gaussian import TAPS, Gaussian, csd
 from orbacc.hw.linebuffer import LineBuffer
 from orbacc.model import OrbConfig
 from orbacc.model import gaussian as model
@@ -38,38 +36,6 @@ def camera():
     return skimage.data.camera()
 
 
-def raises(error, message, build):
-    """Check that ``build()`` raises ``error`` matching ``message``.
-
-    A constructor that raises leaves a half-built elaboratable, which warns when collected;
-    collect it here, where that warning is expected.
-    """
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UnusedElaboratable)
-        with pytest.raises(error, match=message):
-            build()
-        gc.collect()
-
-
-def _pack(values, bits=PIXEL_BITS):
-    word = 0
-    for n, v in enumerate(values):
-        word |= int(v) << (n * bits)
-    return word
-
-
-def _unpack(word, count, bits=PIXEL_BITS):
-    mask = (1 << bits) - 1
-    return [(word >> (n * bits)) & mask for n in range(count)]
-
-
-def _run(dut, bench):
-    sim = Simulator(dut)
-    sim.add_clock(1e-6)
-    sim.add_testbench(bench)
-    sim.run()
-
-
 def _hardware_blur(gaussian, image, rng, lanes=1, idle=0.3):
     """Blur ``image`` (H x W) with the hardware, fed columns of 7 rows; return the interior.
 
@@ -86,7 +52,7 @@ def _hardware_blur(gaussian, image, rng, lanes=1, idle=0.3):
         for n, (y, b) in enumerate(beats + flush):
             while rng.random() < idle:
                 ctx.set(dut.en, 0)
-                ctx.set(dut.i.as_value(), _pack(rng.integers(0, 256, TAPS * lanes)))
+                ctx.set(dut.i.as_value(), pack(rng.integers(0, 256, TAPS * lanes)))
                 ctx.set(dut.i_valid, int(rng.integers(2)))
                 await ctx.tick()
                 if held is not None:
@@ -96,7 +62,7 @@ def _hardware_blur(gaussian, image, rng, lanes=1, idle=0.3):
             columns = (rng.integers(0, 256, (lanes, TAPS)) if y is None else
                        image[y - TAPS + 1:y + 1, b * lanes:(b + 1) * lanes].T)
             ctx.set(dut.en, 1)
-            ctx.set(dut.i.as_value(), _pack(columns.ravel()))
+            ctx.set(dut.i.as_value(), pack(columns.ravel()))
             ctx.set(dut.i_valid, tag)
             await ctx.tick()
             held = ctx.get(dut.o.as_value()), ctx.get(dut.o_valid)
@@ -105,12 +71,12 @@ def _hardware_blur(gaussian, image, rng, lanes=1, idle=0.3):
                 continue
             assert held[1] == tags[src]
             ys, bs = beats[src]
-            for p, v in enumerate(_unpack(held[0], lanes)):
+            for p, v in enumerate(unpack(held[0], lanes)):
                 x = bs * lanes + p - R           # centre column of lane p
                 if x >= R:                      # else the window straddles two lines
                     out[ys - R - R, x - R] = v
 
-    _run(dut, bench)
+    run(dut, bench)
     assert (out >= 0).all()
     return out
 
@@ -217,7 +183,7 @@ def test_chain(camera):
             if ys >= R and xs >= R:
                 outs[fs][ys - R, xs - R] = ctx.get(blur.o.as_value())   # centre (x-3, y-3)
 
-    _run(dut, bench)
+    run(dut, bench)
     for frame, out in zip(frames, outs):
         np.testing.assert_array_equal(out[R:h - R, R:w - R], model.blur(frame)[R:-R, R:-R])
 

@@ -8,14 +8,11 @@ Beats are separated by random idle cycles during which the inputs carry junk and
 must hold.
 """
 
-import gc
-import warnings
 
 import numpy as np
 import pytest
-from amaranth.hdl import UnusedElaboratable
-from amaranth.sim import Simulator
 
+from hwsim import pack, raises, run, unpack
 from orbacc.hw.linebuffer import LineBuffer, Window
 from orbacc.model import OrbConfig
 
@@ -24,39 +21,6 @@ BITS = 8
 
 def _config(lanes=1):
     return OrbConfig(width=64, height=64, pixels_per_clock=lanes)
-
-
-def raises(error, message, build):
-    """Check that ``build()`` raises ``error`` matching ``message``.
-
-    A constructor that raises leaves a half-built elaboratable, which warns when collected;
-    collect it here, where that warning is expected.
-    """
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UnusedElaboratable)
-        with pytest.raises(error, match=message):
-            build()
-        gc.collect()
-
-
-def _run(dut, bench):
-    sim = Simulator(dut)
-    sim.add_clock(1e-6)
-    sim.add_testbench(bench)
-    sim.run()
-
-
-def _pack(values, bits=BITS):
-    """Pack a flat sequence into an integer, element 0 in the low bits (ArrayLayout order)."""
-    word = 0
-    for n, v in enumerate(values):
-        word |= int(v) << (n * bits)
-    return word
-
-
-def _unpack(word, count, bits=BITS):
-    mask = (1 << bits) - 1
-    return np.array([(word >> (n * bits)) & mask for n in range(count)], dtype=np.int64)
 
 
 def _stream_lines(dut, lines, rng, idle):
@@ -74,7 +38,7 @@ def _stream_lines(dut, lines, rng, idle):
                 while rng.random() < idle:
                     ctx.set(dut.en, 0)
                     ctx.set(dut.x, int(rng.integers(dut.depth)))
-                    ctx.set(dut.i.as_value(), _pack(rng.integers(0, 256, lanes)))
+                    ctx.set(dut.i.as_value(), pack(rng.integers(0, 256, lanes)))
                     ctx.set(dut.i_valid, int(rng.integers(2)))
                     await ctx.tick()
                     if held is not None:
@@ -83,15 +47,15 @@ def _stream_lines(dut, lines, rng, idle):
                 tag = int(rng.integers(2))
                 ctx.set(dut.en, 1)
                 ctx.set(dut.x, b)
-                ctx.set(dut.i.as_value(), _pack(line[b * lanes:(b + 1) * lanes]))
+                ctx.set(dut.i.as_value(), pack(line[b * lanes:(b + 1) * lanes]))
                 ctx.set(dut.i_valid, tag)
                 await ctx.tick()
                 word, valid = ctx.get(dut.o.as_value()), ctx.get(dut.o_valid)
                 held = word, valid
-                results.append((y, b, _unpack(word, lanes * rows).reshape(lanes, rows),
+                results.append((y, b, unpack(word, lanes * rows).reshape(lanes, rows),
                                 valid, tag))
 
-    _run(dut, bench)
+    run(dut, bench)
     return results
 
 
@@ -177,9 +141,9 @@ def test_bits():
                 ctx.set(dut.x, b)
                 ctx.set(dut.i.as_value(), int(line[b]))
                 await ctx.tick()
-                results.append((y, b, _unpack(ctx.get(dut.o.as_value()), rows, 1)))
+                results.append((y, b, unpack(ctx.get(dut.o.as_value()), rows, 1)))
 
-    _run(dut, bench)
+    run(dut, bench)
     for y, b, got in results:
         np.testing.assert_array_equal(got, _expected_column(lines, y, [b], rows)[0])
     assert lanes == 1
@@ -213,17 +177,17 @@ def _check_window(rows, cols, lanes, beats, seed):
         for b in range(beats):
             while rng.random() < 0.3:
                 ctx.set(dut.en, 0)
-                ctx.set(dut.i.as_value(), _pack(rng.integers(0, 256, lanes * rows)))
+                ctx.set(dut.i.as_value(), pack(rng.integers(0, 256, lanes * rows)))
                 await ctx.tick()
                 if held is not None:
                     assert ctx.get(dut.o.as_value()) == held
             ctx.set(dut.en, 1)
-            ctx.set(dut.i.as_value(), _pack(stream[b * lanes:(b + 1) * lanes].ravel()))
+            ctx.set(dut.i.as_value(), pack(stream[b * lanes:(b + 1) * lanes].ravel()))
             await ctx.tick()
             held = ctx.get(dut.o.as_value())
-            results.append((b, _unpack(held, rows * cols).reshape(rows, cols)))
+            results.append((b, unpack(held, rows * cols).reshape(rows, cols)))
 
-    _run(dut, bench)
+    run(dut, bench)
     padded = np.concatenate([np.zeros((cols, rows), dtype=stream.dtype), stream])
     for b, got in results:
         end = cols + (b + 1) * lanes                       # one past the newest column
