@@ -46,8 +46,8 @@ class OrbConfig:
     threshold_low : int
         FAST threshold of the weak pass, 1..``threshold_high``.
     cell_size : int
-        Side of the square cells of the dual-threshold filter, 0 or 8..min(width, height).
-        0 disables the filter: plain FAST at ``threshold_high``.
+        Side of the square cells of the dual-threshold filter: 0, or a power of two in
+        8..min(width, height, 256). 0 disables the filter: plain FAST at ``threshold_high``.
     score : str
         ``"opencv"`` (largest threshold at which the pixel is a corner) or ``"sad"`` (sum of the
         16 absolute ring differences).
@@ -107,10 +107,11 @@ class OrbConfig:
         integer("fast_arc", 9, 12)
         integer("threshold_high", 1, 254)
         integer("threshold_low", 1, self.threshold_high)
-        if self.cell_size != 0:
-            integer("cell_size", 8, min(self.width, self.height))
-        elif isinstance(self.cell_size, bool) or not isinstance(self.cell_size, int):
-            fail("cell_size", f"0 or an integer in 8..{min(self.width, self.height)}")
+        cs, top = self.cell_size, min(self.width, self.height, 256)
+        # Powers of two, so that the hardware finds a pixel's cell by dropping bits.
+        if (isinstance(cs, bool) or not isinstance(cs, int)
+                or (cs != 0 and not (8 <= cs <= top and cs & (cs - 1) == 0))):
+            fail("cell_size", f"0 or a power of two in 8..{top}")
         if self.score not in _SCORES:
             fail("score", "'opencv' or 'sad'")
         if not isinstance(self.blur_before_fast, bool):

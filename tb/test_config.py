@@ -66,7 +66,8 @@ BAD_VALUES = [
     ("threshold_high", 0), ("threshold_high", 255), ("threshold_high", True),
     ("threshold_high", 20.0),
     ("threshold_low", 0), ("threshold_low", -1), ("threshold_low", True),
-    ("cell_size", 3), ("cell_size", 7), ("cell_size", 481), ("cell_size", -8),
+    ("cell_size", 3), ("cell_size", 7), ("cell_size", 481), ("cell_size", -8), ("cell_size", 24),
+    ("cell_size", 512),
     ("cell_size", True), ("cell_size", False), ("cell_size", 0.0), ("cell_size", 32.0),
     ("score", "foo"), ("score", "OpenCV"), ("score", 1), ("score", None),
     ("blur_before_fast", 1), ("blur_before_fast", 0), ("blur_before_fast", "true"),
@@ -141,7 +142,7 @@ GOOD_VALUES = [
     ("width", 64), ("width", 4096), ("height", 64), ("height", 4096),
     ("pixels_per_clock", 2), ("pixels_per_clock", 4), ("pixels_per_clock", 8),
     ("fast_arc", 9), ("fast_arc", 12), ("threshold_high", 254), ("threshold_low", 1),
-    ("cell_size", 0), ("cell_size", 8), ("cell_size", 480), ("score", "sad"),
+    ("cell_size", 0), ("cell_size", 8), ("cell_size", 256), ("score", "sad"),
     ("blur_before_fast", True), ("gaussian", 6), ("gaussian", 16), ("gaussian", "float"),
     ("angle_bins", 4), ("angle_bins", 360), ("angle_bins", None),
     ("cordic_iterations", 4), ("cordic_iterations", 24), ("border", 21), ("border", 239),
@@ -328,8 +329,8 @@ def _depth_from_docstring(width, cell_size):
 
 
 @pytest.mark.parametrize("width,cell_size", [
-    (640, 32), (512, 32), (640, 8), (64, 8), (64, 64), (100, 10), (1920, 64), (4096, 4096),
-    (96, 11), (65, 16), (1024, 64), (1025, 64),
+    (640, 32), (512, 32), (640, 8), (64, 8), (64, 64), (100, 16), (1920, 64), (4096, 256),
+    (96, 8), (65, 16), (1024, 64), (1025, 64),
 ])
 def test_band_depth(width, cell_size):
     c = OrbConfig(width=width, height=max(64, cell_size), cell_size=cell_size)

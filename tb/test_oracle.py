@@ -509,7 +509,7 @@ def plain_select(y, x, strong, cell_size, depth):
 def cell_problems(draw):
     w = draw(st.integers(64, 160))
     h = draw(st.integers(64, 160))
-    cs = draw(st.one_of(st.just(0), st.integers(8, min(w, h)), st.sampled_from([8, 16, 32])))
+    cs = draw(st.sampled_from([c for c in (0, 8, 16, 32, 64, 128) if c <= min(w, h)]))
     cap = draw(st.one_of(st.none(), st.integers(1, 40)))
     flat = sorted(draw(st.lists(st.integers(0, w * h - 1), unique=True, max_size=200)))
     strong = draw(st.lists(st.booleans(), min_size=len(flat), max_size=len(flat)))
