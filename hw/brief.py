@@ -105,6 +105,8 @@ class Brief(wiring.Component):
     """
 
     _STAGES = ("window", "sample", "compare")
+    #: En-cycles from a column (and its tag) to the descriptor.
+    LATENCY = len(_STAGES)
 
     def __init__(self, config):
         # A rejected component was never meant to be used: silence Amaranth's unused warning.

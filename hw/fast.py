@@ -81,6 +81,8 @@ class Fast(wiring.Component):
     """
 
     _STAGES = ("diff", "win2", "win4", "win8", "arc", "max4", "max1", "out")
+    #: En-cycles from a ring to its flags and score.
+    LATENCY = len(_STAGES)
 
     def __init__(self, config):
         if not isinstance(config, OrbConfig):

@@ -139,6 +139,8 @@ class Gaussian(wiring.Component):
     """
 
     _PASS_STAGES = 3    # register stages of one 1-D pass: pairs, products, sum
+    #: En-cycles from the column of centre x+3 to the blurred pixel of centre x.
+    LATENCY = 2 * _PASS_STAGES
 
     def __init__(self, config):
         if not isinstance(config, OrbConfig):

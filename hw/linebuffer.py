@@ -105,6 +105,9 @@ class LineBuffer(wiring.Component):
         ``i_valid`` of that beat.
     """
 
+    #: En-cycles from input to output.
+    LATENCY = 1
+
     def __init__(self, config, rows, width=None, bits=8, *, transparent=True):
         if not isinstance(config, OrbConfig):
             raise TypeError(f"Configuration must be an OrbConfig, not {config!r}")
@@ -254,6 +257,9 @@ class Window(wiring.Component):
         ``o[r][c]``: row ``r`` (0 = top) of column ``c`` (``cols - 1`` = lane ``lanes - 1`` of
         the beat accepted ``latency`` beats ago, ``cols - 1 - j`` = the ``j``-th column before it).
     """
+
+    #: En-cycles from input to output.
+    LATENCY = 1
 
     def __init__(self, rows, cols, bits=8, *, lanes=1):
         _check_count("Rows", rows, 1)

@@ -151,6 +151,9 @@ class Moments(wiring.Component):
         If ``config`` is not an :class:`OrbConfig`.
     """
 
+    #: En-cycles from the entering column to the moments.
+    LATENCY = len(_STAGES)
+
     def __init__(self, config):
         if not isinstance(config, OrbConfig):
             self._MustUse__silence = True   # a rejected component is not an unused one

@@ -44,6 +44,9 @@ class Nms(wiring.Component):
         The centre is a corner and survives: its score is greater than each of the 8 others.
     """
 
+    #: En-cycles from input to output.
+    LATENCY = 1
+
     def __init__(self, config):
         if not isinstance(config, OrbConfig):
             raise TypeError(f"Configuration must be an OrbConfig, not {config!r}")

@@ -21,8 +21,8 @@ cell has no strong candidate. Survivors are exactly the kept candidates that pas
 without overflow the result is the plain rule.
 
 With ``cell_size = 0`` there are no cells: every candidate is strong (NMS ran at
-``threshold_high``) and every candidate survives; nothing overflows in the model (the hardware
-back-pressures its input instead of dropping, see the manifest).
+``threshold_high``), a band is one row (``config.band_rows``) and the default ``band_depth``
+holds a full row, so every candidate survives.
 """
 
 import numpy as np
@@ -53,10 +53,10 @@ def select(y, x, strong, config):
         Admitted candidates dropped for lack of room in the band buffer.
     """
     n = len(y)
-    cs = config.cell_size
-    if not cs or n == 0:
-        return np.ones(n, bool), 0
-    band = np.asarray(y) // cs
+    if n == 0:
+        return np.ones(0, bool), 0
+    band = np.asarray(y) // config.band_rows
+    cs = config.cell_size or config.width           # without cells: one cell per band
     cells_x = -(-config.width // cs)
     cell = band * cells_x + np.asarray(x) // cs
     index = np.arange(n)

@@ -169,19 +169,46 @@ class OrbConfig:
         return 12
 
     @property
-    def band_depth(self):
-        """Admitted candidates one band of cells holds: ``band_capacity`` or the derived default.
+    def band_rows(self):
+        """Image rows of one band: ``cell_size``, or 1 when the cell filter is off."""
+        return self.cell_size or 1
 
-        The default is ``width * cell_size / 16`` rounded up to a multiple of 256: one admitted
-        candidate per 16 pixels of a band. The densest bundled photograph, scikit-image's grass,
-        admits at most 852 candidates in one 512 x 32 band at thresholds 20/7 (1024 fit). 16 when the cell filter is off (the band buffer
-        is then only an output FIFO).
+    @property
+    def band_depth(self):
+        """Admitted candidates one band holds: ``band_capacity`` or the derived default.
+
+        With cells, the default is ``width * cell_size / 16`` rounded up to a multiple of 256:
+        one admitted candidate per 16 pixels of a band. The densest bundled photograph,
+        scikit-image's grass, admits at most 852 candidates in one 512 x 32 band at thresholds
+        20/7 (1024 fit). Without cells a band is one row, and the default is the most
+        keypoints a row can hold under strict 3x3 NMS, ``ceil((width - 2 * border) / 2)``, so
+        nothing can overflow.
         """
         if self.band_capacity is not None:
             return self.band_capacity
         if not self.cell_size:
-            return 16
+            return (self.width - 2 * self.border + 1) // 2
         return -(-self.width * self.cell_size // (16 * 256)) * 256
+
+    @property
+    def flag_banks(self):
+        """Bands whose cell flags the hardware keeps at once: a power of two at or above
+        ``4 + ceil(18 / band_rows)`` (the bands between the one being emitted and the one NMS is
+        filling, which runs at most 18 rows ahead of the description)."""
+        need = 4 + -(-18 // self.band_rows)
+        return 1 << (need - 1).bit_length()
+
+    @property
+    def keypoint_queue_depth(self):
+        """Kept candidates waiting between NMS and description (up to 18 rows behind).
+
+        The smaller of two bounds that can not be exceeded: strict 3x3 NMS allows one
+        keypoint per 2x2 block (9 * ceil(width / 2) in 18 rows), and the bands that 18 rows
+        span hold at most ``band_depth`` kept candidates each.
+        """
+        nms_bound = 9 * -(-self.width // 2)
+        band_bound = (-(-18 // self.band_rows) + 1) * self.band_depth
+        return min(nms_bound, band_bound)
 
     @property
     def x_bits(self):

@@ -1,0 +1,283 @@
+"""Dual-threshold cell filter, band buffer and record output (the hardware of ``model/cells.py``).
+
+Three sides, all in raster order:
+
+* **Candidates** (NMS time, ``c_*``): per band, cell flags "a strong candidate has gone by"
+  decide admission exactly as ``model.cells`` does; admitted candidates are kept while the
+  band has fewer than ``band_depth`` of them (``k_valid`` tells the top to queue the keypoint
+  for description), the rest are counted as overflow.
+* **Records** (``w_*``, one per described keypoint) fill the band buffer bank of their band.
+  Bands are opened and closed by the description row of the next beat (``n_row``): a band is
+  complete when the description has left it, because keypoints are described in raster order.
+  Two banks alternate; opening a band whose bank is still being emitted stalls the pipeline.
+* **Emission** reads a closed band in order and sends the survivors (strong, or their cell has
+  no strong candidate) on ``m_axis``; after the last band of a frame, the footer (``tlast``).
+
+Bands are numbered by a sequence that runs on across frames, so the flags of ``flag_banks``
+consecutive bands and the two record banks are indexed by its low bits.
+"""
+
+from amaranth.hdl import Array, Cat, Const, Module, Mux, Signal, signed, unsigned
+from amaranth.lib import wiring
+from amaranth.lib.fifo import SyncFIFOBuffered
+from amaranth.lib.memory import Memory
+from amaranth.lib.wiring import In, Out
+from amaranth.utils import ceil_log2
+
+from orbacc.model import records
+from orbacc.model.config import OrbConfig
+
+from .video import axis_signature
+
+__all__ = ["Cells"]
+
+_OUT_DEPTH = 8
+
+
+class Cells(wiring.Component):
+    """Cell filter, band buffer and output stream.
+
+    Members
+    -------
+    en : In(1)
+        The pixel pipeline advances.
+    c_valid, c_x, c_y, c_score, c_strong : In
+        A candidate (NMS survivor inside the border) this beat.
+    k_valid : Out(1)
+        The candidate is kept (comb, valid with ``en``).
+    w_valid, w_x, w_y, w_score, w_bin, w_strong, w_descriptor : In
+        A described keypoint this beat.
+    n_row : In(signed)
+        Description row of the beat that enters the record stage next (may be negative).
+    frame_done : In(1)
+        The frame's flush is over: close its last band, then emit its footer.
+    errors : In(16)
+        Error flags of the frame, read with ``frame_done``.
+    stall : Out(1)
+        The pipeline must not advance (the next band's bank is still being emitted).
+    m_axis : Out(axis_signature(BEAT_BITS))
+        Records, then the footer with ``tlast``.
+    """
+
+    def __init__(self, config):
+        if not isinstance(config, OrbConfig):
+            raise TypeError(f"Configuration must be an OrbConfig, not {config!r}")
+        config.require_exact("the band buffer")
+        self._config = config
+        c = config
+        super().__init__({
+            "en":           In(1),
+            "c_valid":      In(1),
+            "c_x":          In(c.x_bits),
+            "c_y":          In(c.y_bits),
+            "c_score":      In(c.score_bits),
+            "c_strong":     In(1),
+            "k_valid":      Out(1),
+            "w_valid":      In(1),
+            "w_x":          In(c.x_bits),
+            "w_y":          In(c.y_bits),
+            "w_score":      In(c.score_bits),
+            "w_bin":        In(c.bin_bits),
+            "w_strong":     In(1),
+            "w_descriptor": In(256),
+            "n_row":        In(signed(c.y_bits + 2)),
+            "frame_done":   In(1),
+            "errors":       In(16),
+            "stall":        Out(1),
+            "m_axis":       Out(axis_signature(records.BEAT_BITS)),
+        })
+
+    @property
+    def config(self):
+        return self._config
+
+    def elaborate(self, platform):
+        m = Module()
+        c = self._config
+        depth = c.band_depth
+        rows_log = ceil_log2(c.band_rows)
+        cell_log = ceil_log2(c.cell_size) if c.cell_size else None
+        cells_x = -(-c.width // c.cell_size) if c.cell_size else 1
+        nbanks = c.flag_banks
+        bank_bits = ceil_log2(nbanks)
+        bands_per_frame = -(-c.height // c.band_rows)
+
+        def cell_of(x):
+            return x >> cell_log if cell_log is not None else Const(0)
+
+        # Sequence number (mod flag_banks) of band 0 of the frame in flight.
+        base = Signal(bank_bits, name="band_base")
+        flags = Array(Signal(cells_x, name=f"flags_{i}") for i in range(nbanks))
+
+        # -- candidates ------------------------------------------------------------------------
+        c_band = Signal(c.y_bits, name="c_band")
+        c_bank = Signal(bank_bits, name="c_bank")
+        c_cell = Signal(range(cells_x), name="c_cell")
+        c_flags = Signal(cells_x, name="c_flags")
+        admitted = Signal(name="admitted")
+        adm_band = Signal(c.y_bits, name="adm_band")
+        adm_open = Signal(name="adm_open")
+        adm_count = Signal(range(depth + 1), name="adm_count")
+        adm_now = Signal.like(adm_count, name="adm_now")
+        candidates = Signal(32, name="candidates")
+        overflow = Signal(32, name="overflow")
+        m.d.comb += [
+            c_band.eq(self.c_y >> rows_log),
+            c_bank.eq(base + c_band),
+            c_cell.eq(cell_of(self.c_x)),
+            c_flags.eq(flags[c_bank]),
+            admitted.eq(self.c_strong | ~c_flags.bit_select(c_cell, 1)),
+            adm_now.eq(Mux(adm_open & (adm_band == c_band), adm_count, 0)),
+            self.k_valid.eq(self.en & self.c_valid & admitted & (adm_now < depth)),
+        ]
+        with m.If(self.en & self.c_valid):
+            m.d.sync += [candidates.eq(candidates + 1), adm_band.eq(c_band), adm_open.eq(1),
+                         adm_count.eq(adm_now + self.k_valid)]
+            with m.If(self.c_strong):
+                m.d.sync += flags[c_bank].eq(c_flags | (Const(1, cells_x) << c_cell)[:cells_x])
+            with m.If(admitted & ~self.k_valid):
+                m.d.sync += overflow.eq(overflow + 1)
+
+        # -- records ---------------------------------------------------------------------------
+        rec_fields = [("descriptor", 256), ("x", c.x_bits), ("y", c.y_bits),
+                      ("score", c.score_bits), ("bin", c.bin_bits), ("strong", 1)]
+        rec_bits = sum(w for _, w in rec_fields)
+        m.submodules.bank0 = bank0 = Memory(shape=unsigned(rec_bits), depth=depth, init=[])
+        m.submodules.bank1 = bank1 = Memory(shape=unsigned(rec_bits), depth=depth, init=[])
+        wports = [bank0.write_port(), bank1.write_port()]
+        rports = [bank0.read_port(), bank1.read_port()]
+
+        open_valid = Signal(name="open_valid")
+        open_band = Signal(c.y_bits, name="open_band")
+        open_bank = Signal(bank_bits, name="open_bank")
+        wcount = Signal(range(depth + 1), name="wcount")
+        busy = Signal(2, name="bank_busy")
+        n_valid = Signal(name="n_valid")
+        n_band = Signal(c.y_bits, name="n_band")
+        n_bank = Signal(bank_bits, name="n_bank")
+        opening = Signal(name="opening")
+
+        ev_layout = [("rbank", 1), ("fbank", bank_bits), ("count", (depth).bit_length()),
+                     ("last", 1), ("candidates", 32), ("overflow", 32), ("errors", 16)]
+        m.submodules.events = events = SyncFIFOBuffered(
+            width=sum(w for _, w in ev_layout), depth=4)
+
+        def event(**values):
+            parts = []
+            for name, width in ev_layout:
+                parts.append(Const(values[name], width) if isinstance(values[name], int)
+                             else values[name][:width])
+            return Cat(*parts)
+
+        m.d.comb += [
+            n_valid.eq((self.n_row >= 0) & (self.n_row < c.height)),
+            n_band.eq(self.n_row[:c.y_bits] >> rows_log),
+            n_bank.eq(base + n_band),
+            opening.eq(n_valid & (~open_valid | (n_band != open_band))),
+            self.stall.eq((opening & busy.bit_select(n_bank[0], 1)) | ~events.w_rdy),
+        ]
+        record = Cat(self.w_descriptor, self.w_x, self.w_y, self.w_score, self.w_bin,
+                     self.w_strong)
+        for i, wp in enumerate(wports):
+            m.d.comb += [wp.addr.eq(wcount), wp.data.eq(record),
+                         wp.en.eq(self.en & self.w_valid & open_valid & (open_bank[0] == i))]
+        with m.If(self.en & self.w_valid & open_valid):
+            m.d.sync += wcount.eq(wcount + 1)
+
+        close = Signal(name="close")
+        m.d.comb += close.eq((self.en & opening & open_valid) | (self.frame_done & open_valid))
+        m.d.comb += [
+            events.w_en.eq(close),
+            events.w_data.eq(event(rbank=open_bank, fbank=open_bank, count=wcount,
+                                   last=self.frame_done, candidates=candidates,
+                                   overflow=overflow, errors=self.errors)),
+        ]
+        with m.If(self.en & opening):
+            m.d.sync += [open_valid.eq(1), open_band.eq(n_band), open_bank.eq(n_bank),
+                         wcount.eq(0), busy.bit_select(n_bank[0], 1).eq(1)]
+        with m.If(self.frame_done):
+            m.d.sync += [open_valid.eq(0), adm_open.eq(0), candidates.eq(0), overflow.eq(0),
+                         base.eq(base + bands_per_frame)]
+
+        # -- emission --------------------------------------------------------------------------
+        m.submodules.out = out = SyncFIFOBuffered(width=records.BEAT_BITS + 1, depth=_OUT_DEPTH)
+        ev = Signal(len(events.r_data), name="event")
+        ev_f = {}
+        lo = 0
+        for name, width in ev_layout:
+            ev_f[name] = ev[lo:lo + width]
+            lo += width
+        index = Signal(range(depth + 1), name="emit_index")
+        inflight = Signal(name="inflight")
+        issue = Signal(name="issue")
+        kp_count = Signal(32, name="emitted")
+        kp_strong = Signal(32, name="emitted_strong")
+        rdata = Signal(rec_bits, name="emit_record")
+        fields = {}
+        lo = 0
+        for name, width in rec_fields:
+            fields[name] = rdata[lo:lo + width]
+            lo += width
+        survive = Signal(name="survive")
+        e_flags = Signal(cells_x, name="emit_flags")
+
+        m.d.comb += [
+            rdata.eq(Mux(ev_f["rbank"], rports[1].data, rports[0].data)),
+            e_flags.eq(flags[ev_f["fbank"]]),
+            survive.eq(fields["strong"] | ~e_flags.bit_select(cell_of(fields["x"]), 1)),
+        ]
+        for rp in rports:
+            m.d.comb += [rp.addr.eq(index), rp.en.eq(issue)]
+        m.d.sync += inflight.eq(issue)
+
+        beat = Signal(records.BEAT_BITS, name="keypoint_beat")
+        f = records.KEYPOINT_FIELDS
+        m.d.comb += beat.eq(fields["descriptor"]
+                            | (fields["x"] << f["x"][0]) | (fields["y"] << f["y"][0])
+                            | (fields["score"] << f["score"][0])
+                            | (fields["bin"] << f["angle_bin"][0])
+                            | (fields["strong"] << f["strong"][0]))
+        with m.If(inflight & survive):
+            m.d.comb += [out.w_en.eq(1), out.w_data.eq(Cat(beat, Const(0, 1)))]
+            m.d.sync += [kp_count.eq(kp_count + 1), kp_strong.eq(kp_strong + fields["strong"])]
+
+        footer = Signal(records.BEAT_BITS, name="footer_beat")
+        g = records.FOOTER_FIELDS
+        m.d.comb += footer.eq(kp_count | (kp_strong << g["strong"][0])
+                              | ((kp_count - kp_strong)[:32] << g["weak"][0])
+                              | (ev_f["candidates"] << g["candidates"][0])
+                              | (ev_f["overflow"] << g["overflow"][0])
+                              | (ev_f["errors"] << g["errors"][0]))
+
+        with m.FSM(name="emit"):
+            with m.State("Idle"):
+                m.d.comb += events.r_en.eq(1)
+                with m.If(events.r_rdy):
+                    m.d.sync += [ev.eq(events.r_data), index.eq(0)]
+                    m.next = "Band"
+            with m.State("Band"):
+                # Room for this read and the one in flight.
+                m.d.comb += issue.eq((index < ev_f["count"]) & (out.level < _OUT_DEPTH - 2))
+                with m.If(issue):
+                    m.d.sync += index.eq(index + 1)
+                with m.If((index == ev_f["count"]) & ~inflight):
+                    m.d.sync += [flags[ev_f["fbank"]].eq(0),
+                                 busy.bit_select(ev_f["rbank"], 1).eq(0)]
+                    with m.If(ev_f["last"]):
+                        m.next = "Footer"
+                    with m.Else():
+                        m.next = "Idle"
+            with m.State("Footer"):
+                with m.If(out.w_rdy):
+                    m.d.comb += [out.w_en.eq(1), out.w_data.eq(Cat(footer, Const(1, 1)))]
+                    m.d.sync += [kp_count.eq(0), kp_strong.eq(0)]
+                    m.next = "Idle"
+
+        m.d.comb += [
+            self.m_axis.tdata.eq(out.r_data[:records.BEAT_BITS]),
+            self.m_axis.tlast.eq(out.r_data[records.BEAT_BITS]),
+            self.m_axis.tuser.eq(0),
+            self.m_axis.tvalid.eq(out.r_rdy),
+            out.r_en.eq(self.m_axis.tready),
+        ]
+        return m

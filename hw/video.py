@@ -1,0 +1,155 @@
+"""AXI4-Stream video input: frame and line tracking, flush, error flags, run-time thresholds."""
+
+from amaranth.hdl import Module, Signal, unsigned
+from amaranth.lib import wiring
+from amaranth.lib.wiring import In, Out
+
+from orbacc.model.config import PIXEL_BITS, OrbConfig
+
+__all__ = ["axis_signature", "VideoIn"]
+
+
+def axis_signature(data_bits, user_bits=1):
+    """AXI4-Stream signature (source side) with the AXI member names.
+
+    Amaranth joins the port names with ``__`` (``s_axis__tdata``), which cocotbext-axi's
+    ``AxiStreamBus.from_prefix(dut, "s_axis_")`` finds.
+    """
+    return wiring.Signature({
+        "tdata":  Out(data_bits),
+        "tuser":  Out(user_bits),
+        "tlast":  Out(1),
+        "tvalid": Out(1),
+        "tready": In(1),
+    })
+
+
+class VideoIn(wiring.Component):
+    """Accept a raster stream of pixels and drive the pixel pipeline.
+
+    A frame starts with a beat whose ``tuser[0]`` is 1 and has ``height`` lines of ``width``
+    pixels, each ending with ``tlast``. After its last pixel the input stalls (``tready = 0``)
+    for ``flush`` cycles while the pipeline advances on its own (``en = 1``, ``y = height``:
+    a virtual row outside the frame, so nothing in it is a keypoint), then ``frame_done``
+    pulses for one cycle and the next frame may start.
+
+    Parameters
+    ----------
+    config : OrbConfig
+    flush : int
+        Cycles the pipeline needs after the last pixel (the top's latency to the band buffer).
+
+    Members
+    -------
+    s_axis : In(axis_signature(8 * P))
+        Video input.
+    stall : In(1)
+        Hold everything this cycle (the band buffer has no room).
+    en : Out(1)
+        The pipeline advances: a pixel was accepted, or a flush step.
+    pixel : Out(8 * P)
+        The accepted pixel(s).
+    x, y : Out
+        Position of the accepted beat (``y = height`` during the flush).
+    sof : Out(1)
+        The accepted beat starts a frame.
+    frame_done : Out(1)
+        One cycle after the flush of a frame.
+    errors : Out(16)
+        Error flags of the current frame (``orbacc.model.records.ERRORS``), cleared by
+        ``frame_done``'s next cycle.
+    threshold_high, threshold_low : In(8)
+        Run-time thresholds, sampled with the start-of-frame beat.
+    t_high, t_low : Out(8)
+        The thresholds of the current frame (``t_low`` is ``t_high`` without cells).
+    """
+
+    def __init__(self, config, flush):
+        if not isinstance(config, OrbConfig):
+            raise TypeError(f"Configuration must be an OrbConfig, not {config!r}")
+        if config.pixels_per_clock != 1:
+            raise ValueError(f"pixels_per_clock must be 1 for now, not {config.pixels_per_clock}")
+        self._config = config
+        self._flush = flush
+        super().__init__({
+            "s_axis":         In(axis_signature(PIXEL_BITS * config.pixels_per_clock)),
+            "stall":          In(1),
+            "threshold_high": In(8, init=config.threshold_high),
+            "threshold_low":  In(8, init=config.threshold_low),
+            "en":             Out(1),
+            "pixel":          Out(PIXEL_BITS * config.pixels_per_clock),
+            "x":              Out(config.x_bits),
+            "y":              Out(unsigned((config.height).bit_length())),
+            "sof":            Out(1),
+            "frame_done":     Out(1),
+            "errors":         Out(16),
+            "t_high":         Out(8, init=config.threshold_high),
+            "t_low":          Out(8, init=config.effective_low),
+        })
+
+    @property
+    def config(self):
+        return self._config
+
+    @property
+    def flush(self):
+        return self._flush
+
+    def elaborate(self, platform):
+        m = Module()
+        cfg = self._config
+        w, h = cfg.width, cfg.height
+        axis = self.s_axis
+
+        x = Signal.like(self.x, name="next_x")
+        y = Signal.like(self.y, name="next_y")
+        count = Signal(range(self._flush + 1), name="flush_count")
+        beat = Signal()
+        m.d.comb += [beat.eq(axis.tvalid & axis.tready), self.pixel.eq(axis.tdata)]
+
+        with m.FSM(name="video"):
+            with m.State("Wait"):
+                # Beats before a start of frame are dropped and flagged.
+                m.d.comb += axis.tready.eq(~self.stall)
+                with m.If(beat):
+                    with m.If(axis.tuser[0]):
+                        m.d.comb += [self.en.eq(1), self.sof.eq(1),
+                                     self.x.eq(0), self.y.eq(0)]
+                        m.d.sync += [x.eq(1), y.eq(0),
+                                     self.t_high.eq(self.threshold_high),
+                                     self.t_low.eq(self.threshold_low if cfg.cell_size
+                                                   else self.threshold_high)]
+                        if w == 1:
+                            m.d.sync += [x.eq(0), y.eq(1)]
+                        m.next = "Frame"
+                    with m.Else():
+                        m.d.sync += self.errors[2].eq(1)
+            with m.State("Frame"):
+                m.d.comb += [axis.tready.eq(~self.stall), self.x.eq(x), self.y.eq(y),
+                             self.en.eq(beat)]
+                with m.If(beat):
+                    last_x = x == w - 1
+                    with m.If(axis.tuser[0]):
+                        m.d.sync += self.errors[1].eq(1)
+                    with m.If(axis.tlast != last_x):
+                        m.d.sync += self.errors[0].eq(1)
+                    with m.If(last_x):
+                        m.d.sync += [x.eq(0), y.eq(y + 1)]
+                        with m.If(y == h - 1):
+                            m.d.sync += [y.eq(h), count.eq(0)]
+                            m.next = "Flush"
+                    with m.Else():
+                        m.d.sync += x.eq(x + 1)
+            with m.State("Flush"):
+                m.d.comb += [self.x.eq(x), self.y.eq(y), self.en.eq(~self.stall)]
+                with m.If(~self.stall):
+                    m.d.sync += [x.eq(x + 1), count.eq(count + 1)]
+                    with m.If(count == self._flush - 1):
+                        m.next = "Done"
+            with m.State("Done"):
+                # Waits while the band buffer can take no frame-end event.
+                with m.If(~self.stall):
+                    m.d.comb += self.frame_done.eq(1)
+                    m.d.sync += [self.errors.eq(0), x.eq(0), y.eq(0)]
+                    m.next = "Wait"
+        return m
