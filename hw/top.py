@@ -262,7 +262,10 @@ class OrbTop(wiring.Component):
             cells.w_valid.eq(brief.o_valid), cells.w_x.eq(rx), cells.w_y.eq(ry),
             cells.w_score.eq(pending.r_data[:sbits]), cells.w_strong.eq(pending.r_data[sbits]),
             cells.w_bin.eq(rec_bin), cells.w_descriptor.eq(brief.descriptor),
-            cells.n_row.eq(ny), cells.frame_done.eq(video.frame_done),
+            # Flush beats (row ``height``) open no band: the frame's last band stays open
+            # until ``frame_done`` closes it, and a stale flush beat can not open one later.
+            cells.n_row.eq(Mux(pos_y[t["record_stage"] - 1] < h, ny, -1)),
+            cells.frame_done.eq(video.frame_done),
             cells.errors.eq(video.errors),
         ]
         return m

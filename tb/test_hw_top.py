@@ -1,0 +1,91 @@
+"""The whole accelerator in amaranth.sim against ``orbacc.model.extract``, record for record.
+
+Small frames (64 x 64, border 21) because the Python simulator runs about 600 cycles/s on the
+full core; the cocotb regressions run larger frames on Icarus and Verilator.
+"""
+
+import numpy as np
+import pytest
+import skimage.data
+from amaranth.sim import Simulator
+
+from orbacc.hw.top import OrbTop
+from orbacc.model import OrbConfig, extract, records
+
+W = H = 64
+BASE = dict(width=W, height=H, border=21, cell_size=16, angle_bins=8)
+
+
+def _frames():
+    cam = skimage.data.camera()
+    ast = skimage.data.astronaut()[..., 1]
+    noise = np.random.default_rng(1).integers(0, 256, (H, W), dtype=np.uint8)
+    return {"camera": cam[200:264, 200:264].copy(), "astronaut": ast[100:164, 150:214].copy(),
+            "noise": noise, "flat": np.full((H, W), 255, np.uint8)}
+
+
+FRAMES = _frames()
+
+
+def run_frames(config, frames, ready=lambda cycle: True):
+    """Stream frames back to back through the core; return the output beats of each frame."""
+    dut = OrbTop(config)
+    out = []
+
+    async def bench(ctx):
+        for img in frames:
+            pixels = img.ravel()
+            i, beats, cycle = 0, [], 0
+            while True:
+                if i < len(pixels):
+                    ctx.set(dut.s_axis.tvalid, 1)
+                    ctx.set(dut.s_axis.tdata, int(pixels[i]))
+                    ctx.set(dut.s_axis.tuser, int(i == 0))
+                    ctx.set(dut.s_axis.tlast, int(i % W == W - 1))
+                else:
+                    ctx.set(dut.s_axis.tvalid, 0)
+                rdy = int(ready(cycle))
+                ctx.set(dut.m_axis.tready, rdy)
+                await ctx.delay(1e-9)
+                accepted = ctx.get(dut.s_axis.tready) and i < len(pixels)
+                if rdy and ctx.get(dut.m_axis.tvalid):
+                    beats.append((ctx.get(dut.m_axis.tdata), ctx.get(dut.m_axis.tlast)))
+                await ctx.tick()
+                cycle += 1
+                i += accepted
+                if beats and beats[-1][1]:
+                    break
+                assert cycle < 4 * len(pixels) + 20000, "the core stopped"
+            out.append(beats)
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-8)
+    sim.add_testbench(bench)
+    sim.run()
+    return out
+
+
+def check(config, names, **kwargs):
+    frames = [FRAMES[n] for n in names]
+    for name, img, beats in zip(names, frames, run_frames(config, frames, **kwargs)):
+        want = extract(img, config)
+        keypoints, footer = records.decode(beats)
+        assert keypoints == want.records(), name
+        assert footer == want.footer, name
+
+
+@pytest.mark.parametrize("changes,names", [
+    ({}, ["camera", "astronaut"]),                    # back to back, no reset
+    ({"angle_bins": 32, "score": "sad"}, ["noise"]),
+    ({"blur_before_fast": True, "fast_arc": 12}, ["camera"]),
+    ({"cell_size": 0, "gaussian": 10}, ["astronaut", "flat"]),
+    ({"band_capacity": 4, "cell_size": 8}, ["noise"]),  # band overflow, counted
+], ids=["default", "bins32-sad", "blur-arc12", "cells0-q10", "overflow"])
+def test_top_bit_exact(changes, names):
+    check(OrbConfig(**{**BASE, **changes}), names)
+
+
+def test_top_output_backpressure():
+    rng = np.random.default_rng(7)
+    pattern = rng.random(200000) < 0.3
+    check(OrbConfig(**BASE), ["noise"], ready=lambda c: bool(pattern[c % len(pattern)]))
