@@ -174,7 +174,39 @@ def build_parser():
     detect.add_argument("--overlay", metavar="PNG", type=Path,
                         help="also draw the keypoints on the image into this picture")
     detect.set_defaults(handler=_detect)
+
+    generate = commands.add_parser(
+        "generate", help="write the Verilog of the core and its manifest",
+        description="Write the Verilog top (orbacc_top.v) of the configured core and "
+                    "manifest.json (configuration, ports, record layout, pipeline latency).")
+    _add_config_arguments(generate)
+    generate.add_argument("-o", "--output", required=True, type=Path, metavar="DIR",
+                          help="output directory (created if needed)")
+    generate.set_defaults(handler=_generate)
     return parser
+
+
+# -- generate ---------------------------------------------------------------------------------
+
+
+def _generate(args):
+    from .generator import write_core
+
+    config = _load_config(args)
+    try:
+        config.require_exact("the generator")
+        if config.pixels_per_clock != 1:
+            raise UsageError(f"pixels_per_clock={config.pixels_per_clock} is not built yet; "
+                             f"the generator supports 1")
+        if args.output.exists() and not args.output.is_dir():
+            raise UsageError(f"output {str(args.output)!r} exists and is not a directory")
+        start = time.perf_counter()
+        v, mf = write_core(config, args.output)
+    except OSError as e:
+        raise UsageError(f"cannot write to {str(args.output)!r}: {e.strerror}") from None
+    print(f"{PROG} generate: {v} ({v.stat().st_size // 1024} KiB) and {mf} in "
+          f"{time.perf_counter() - start:.1f} s", file=sys.stderr)
+    return 0
 
 
 # -- detect -----------------------------------------------------------------------------------

@@ -1,0 +1,77 @@
+"""``orbacc generate``: the Verilog of the core for one configuration, and its manifest."""
+
+import json
+import re
+from pathlib import Path
+
+from amaranth.back import verilog
+
+from orbacc.hw.top import OrbTop, timing
+from orbacc.model import records
+
+__all__ = ["TOP_NAME", "verilog_text", "manifest", "write_core"]
+
+TOP_NAME = "orbacc_top"
+
+
+def verilog_text(config):
+    """Return the Verilog of the core (no source locations, so the text is reproducible)."""
+    return verilog.convert(OrbTop(config), name=TOP_NAME, emit_src=False)
+
+
+_PORT = re.compile(r"^\s*(input|output)\s+(?:wire\s+|reg\s+)?(?:\[(\d+):0\]\s*)?(\S+?)\s*;",
+                   re.MULTILINE)
+
+
+def _ports(text):
+    """Ports of the top module, read from its Verilog declarations."""
+    body = text[text.index(f"module {TOP_NAME}("):]
+    body = body[:body.index("endmodule")]
+    return [{"name": name, "direction": "in" if d == "input" else "out",
+             "width": int(msb) + 1 if msb else 1}
+            for d, msb, name in _PORT.findall(body)]
+
+
+def manifest(config, text):
+    """Return the manifest of the core (a JSON-ready dict), given its Verilog ``text``."""
+    t = timing(config)
+    w, h = config.width, config.height
+    return {
+        "top": TOP_NAME,
+        "config": config.to_dict(),
+        "ports": _ports(text),
+        "clock": {"name": "clk", "edge": "rising"},
+        "reset": {"name": "rst", "polarity": "high", "kind": "synchronous"},
+        "input": {"interface": "AXI4-Stream", "prefix": "s_axis__", "tdata_bits": 8,
+                  "tuser": "bit 0: start of frame", "tlast": "end of line"},
+        "output": {"interface": "AXI4-Stream", "prefix": "m_axis__",
+                   "tdata_bits": records.BEAT_BITS,
+                   "keypoint_fields": {k: {"lsb": lo, "bits": n}
+                                       for k, (lo, n) in records.KEYPOINT_FIELDS.items()},
+                   "footer_fields": {k: {"lsb": lo, "bits": n}
+                                     for k, (lo, n) in records.FOOTER_FIELDS.items()},
+                   "footer": "one beat with tlast after the frame's keypoints",
+                   "error_bits": {str(k): v for k, v in records.ERRORS.items()}},
+        "pipeline": {
+            **t,
+            "latency_cycles": t["record_stage"],
+            "latency_note": "en-cycles (accepted pixels or flush steps) from the pixel that "
+                            "completes a keypoint's patch to its record in the band buffer",
+            "cycles_per_frame_min": w * h + t["flush"] + 1,
+            "band_rows": config.band_rows, "band_depth": config.band_depth,
+            "keypoint_queue_depth": config.keypoint_queue_depth,
+            "line_buffer_rows": {"raw": 37, "blurred": 37, "score": 3},
+        },
+    }
+
+
+def write_core(config, out_dir):
+    """Write ``orbacc_top.v`` and ``manifest.json`` into ``out_dir``; return their paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    text = verilog_text(config)
+    v = out / f"{TOP_NAME}.v"
+    v.write_text(text)
+    mf = out / "manifest.json"
+    mf.write_text(json.dumps(manifest(config, text), indent=1, sort_keys=True) + "\n")
+    return v, mf
