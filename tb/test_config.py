@@ -339,7 +339,8 @@ def test_band_depth(width, cell_size):
 
 
 def test_band_depth_other_cases():
-    assert OrbConfig(cell_size=0).band_depth == 16
+    assert OrbConfig(cell_size=0).band_depth == (640 - 2 * 31 + 1) // 2
+    assert OrbConfig(cell_size=0).band_rows == 1 and OrbConfig().band_rows == 32
     assert OrbConfig(band_capacity=100).band_depth == 100
     assert OrbConfig(cell_size=0, band_capacity=5).band_depth == 5
 

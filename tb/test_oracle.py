@@ -478,12 +478,12 @@ def plain_select(y, x, strong, cell_size, depth):
     it in raster order. Per band (cell_size rows) the first ``depth`` admitted candidates are
     kept; later admitted ones overflow. A cell has a strong candidate if any of its candidates
     (kept or not) is strong. A kept candidate survives when it is strong or its cell has no
-    strong candidate. With cell_size 0 everything survives and nothing overflows.
+    strong candidate. With cell_size 0 a band is one row and the row is one cell.
     """
-    n = len(y)
     if cell_size == 0:
-        return [True] * n, 0
-    cell_of = [(yi // cell_size, xi // cell_size) for yi, xi in zip(y, x)]
+        cell_of = [(yi, 0) for yi in y]
+    else:
+        cell_of = [(yi // cell_size, xi // cell_size) for yi, xi in zip(y, x)]
     strong_cells = {c for c, s in zip(cell_of, strong) if s}
     strong_seen = set()             # cells whose strong candidate has gone by
     in_band = {}                    # admitted candidates so far per band
@@ -535,11 +535,20 @@ def test_cell_select_matches_plain_rule(problem):
 @quiet_libcst
 @settings(max_examples=50, deadline=None, phases=PHASES)
 @given(cell_problems())
-def test_cell_size_zero_keeps_everything(problem):
+def test_cell_size_zero_bands_are_rows(problem):
     cfg, y, x, strong = problem
     cfg = cfg.replace(cell_size=0)
     survive, overflow = cells.select(y, x, strong, cfg)
-    assert survive.all() and overflow == 0 and len(survive) == len(y)
+    want, want_overflow = plain_select(y, x, strong, 0, cfg.band_depth)
+    assert survive.tolist() == want and overflow == want_overflow
+    # All strong (as NMS at threshold_high makes them) and the default depth: all survive.
+    cfg = cfg.replace(band_capacity=None)
+    inside = cells.in_border(np.asarray(y), np.asarray(x), cfg)
+    rows_ok = all(np.sum(np.asarray(y)[inside] == r) <= cfg.band_depth for r in set(y))
+    survive, overflow = cells.select(np.asarray(y)[inside], np.asarray(x)[inside],
+                                     np.ones(int(inside.sum()), bool), cfg)
+    if rows_ok:
+        assert survive.all() and overflow == 0
 
 
 @pytest.mark.parametrize("name", IMAGES)
