@@ -176,19 +176,21 @@ class Cells(wiring.Component):
             opening.eq(n_valid & (~open_valid | (n_band != open_band))),
             self.stall.eq((opening & busy.bit_select(n_bank[0], 1)) | ~events.w_rdy),
         ]
+        wcount_next = Signal.like(wcount, name="wcount_next")
+        m.d.comb += wcount_next.eq(wcount + (self.en & self.w_valid & open_valid))
         record = Cat(self.w_descriptor, self.w_x, self.w_y, self.w_score, self.w_bin,
                      self.w_strong)
         for i, wp in enumerate(wports):
             m.d.comb += [wp.addr.eq(wcount), wp.data.eq(record),
                          wp.en.eq(self.en & self.w_valid & open_valid & (open_bank[0] == i))]
-        with m.If(self.en & self.w_valid & open_valid):
-            m.d.sync += wcount.eq(wcount + 1)
+        m.d.sync += wcount.eq(wcount_next)
 
         close = Signal(name="close")
         m.d.comb += close.eq((self.en & opening & open_valid) | (self.frame_done & open_valid))
         m.d.comb += [
             events.w_en.eq(close),
-            events.w_data.eq(event(rbank=open_bank, fbank=open_bank, count=wcount,
+            # A record written in the closing beat belongs to the closing band.
+            events.w_data.eq(event(rbank=open_bank, fbank=open_bank, count=wcount_next,
                                    last=self.frame_done, candidates=candidates,
                                    overflow=overflow, errors=self.errors)),
         ]

@@ -1,0 +1,113 @@
+"""The cell filter and band buffer (``hw/cells.py``) against ``model.cells.select``.
+
+The top's timing is reproduced in the testbench: at the beat of position (x, y) the candidate
+at (x - 4, y - 4) arrives, and the record of a kept keypoint (kx, ky) at the beat
+(kx + 21, ky + 21), as the description does; ``n_row`` is the description row of the next
+beat. Candidates are dense random sets (any positions inside the border, random strong flags),
+so band overflow, all-weak cells and the bank stall are exercised.
+"""
+
+import numpy as np
+import pytest
+from amaranth.sim import Simulator
+
+from orbacc.hw.cells import Cells
+from orbacc.model import OrbConfig, cells, records
+
+W = H = 64
+DESC = 21
+NMS = 4
+
+
+def _candidates(config, rng, density):
+    ys, xs = np.nonzero(rng.random((H, W)) < density)
+    inside = cells.in_border(ys, xs, config)
+    ys, xs = ys[inside], xs[inside]
+    return ys, xs, rng.integers(1, 255, len(ys)), rng.random(len(ys)) < 0.3
+
+
+def _simulate(config, frames, ready):
+    dut = Cells(config)
+    out = []
+
+    async def bench(ctx):
+        cycle = 0
+        for ys, xs, score, strong in frames:
+            cand = {(int(y), int(x)): (int(s), bool(st))
+                    for y, x, s, st in zip(ys, xs, score, strong)}
+            kept = {}
+            beats = []
+            # Virtual beats: the frame, then a flush row (y = H) as the video input makes.
+            positions = [(x, y) for y in range(H) for x in range(W)] + [(x, H) for x in range(40)]
+            i = 0
+            while i < len(positions) or not (beats and beats[-1][1]):
+                done = i == len(positions)
+                x, y = positions[min(i, len(positions) - 1)]
+                nx, ny = positions[min(i + 1, len(positions) - 1)]
+                c = cand.get((y - NMS, x - NMS)) if not done else None
+                r = kept.get((y - DESC, x - DESC)) if not done else None
+                ctx.set(dut.c_valid, c is not None)
+                ctx.set(dut.c_x, max(x - NMS, 0)); ctx.set(dut.c_y, max(y - NMS, 0))
+                ctx.set(dut.c_score, c[0] if c else 0); ctx.set(dut.c_strong, c[1] if c else 0)
+                ctx.set(dut.w_valid, r is not None)
+                ctx.set(dut.w_x, max(x - DESC, 0)); ctx.set(dut.w_y, max(y - DESC, 0))
+                ctx.set(dut.w_score, r[0] if r else 0); ctx.set(dut.w_strong, r[1] if r else 0)
+                ctx.set(dut.w_bin, (x * 7 + y) % config.angle_bins)
+                ctx.set(dut.w_descriptor, (x << 128) | (y << 64) | x * y)
+                ctx.set(dut.n_row, ny - DESC if ny < H else -1)
+                ctx.set(dut.frame_done, done and not getattr(bench, "sent", False))
+                rdy = ready(cycle)
+                ctx.set(dut.m_axis.tready, rdy)
+                await ctx.delay(1e-9)
+                stall = ctx.get(dut.stall)
+                en = not stall and not done
+                ctx.set(dut.en, en)
+                if done and not stall:
+                    bench.sent = True
+                await ctx.delay(1e-9)
+                if en and c is not None and ctx.get(dut.k_valid):
+                    kept[(y - NMS, x - NMS)] = c
+                if rdy and ctx.get(dut.m_axis.tvalid):
+                    beats.append((ctx.get(dut.m_axis.tdata), ctx.get(dut.m_axis.tlast)))
+                await ctx.tick()
+                cycle += 1
+                i += en
+                assert cycle < 100000, "the band buffer stopped"
+            bench.sent = False
+            out.append(beats)
+
+    bench.sent = False
+    sim = Simulator(dut)
+    sim.add_clock(1e-8)
+    sim.add_testbench(bench)
+    sim.run()
+    return out
+
+
+@pytest.mark.parametrize("cell_size,capacity,density,ready_duty", [
+    (16, None, 0.2, 1.0),
+    (8, 6, 0.3, 1.0),        # overflow in most bands
+    (16, 3, 0.3, 0.15),      # slow output: the bank stall must hold the pipeline
+    (0, None, 0.2, 0.5),     # no cells: one-row bands
+])
+def test_cells_against_model(cell_size, capacity, density, ready_duty):
+    config = OrbConfig(width=W, height=H, border=21, cell_size=cell_size, angle_bins=8,
+                       band_capacity=capacity)
+    rng = np.random.default_rng(cell_size * 100 + (capacity or 0))
+    frames = [_candidates(config, rng, density) for _ in range(2)]
+    if cell_size == 0:                   # without cells NMS ran at threshold_high: all strong
+        frames = [(y, x, s, np.ones_like(st)) for y, x, s, st in frames]
+    pattern = rng.random(100000) < ready_duty
+    for (ys, xs, score, strong), beats in zip(frames, _simulate(config, frames,
+                                                                lambda c: bool(pattern[c % len(pattern)]))):
+        survive, overflow = cells.select(ys, xs, strong, config)
+        keypoints, footer = records.decode(beats)
+        assert [(k["x"], k["y"], k["score"], k["strong"]) for k in keypoints] == \
+            [(int(x), int(y), int(s), bool(st))
+             for x, y, s, st in zip(xs[survive], ys[survive], score[survive], strong[survive])]
+        # The bin the testbench wrote with each record comes back with it.
+        assert [k["angle_bin"] for k in keypoints] == \
+            [((k["x"] + DESC) * 7 + k["y"] + DESC) % 8 for k in keypoints]
+        assert footer == {"keypoints": int(survive.sum()), "strong": int(strong[survive].sum()),
+                          "weak": int((~strong[survive]).sum()), "candidates": len(ys),
+                          "overflow": overflow, "errors": 0}
