@@ -33,6 +33,19 @@ class VideoIn(wiring.Component):
     a virtual row outside the frame, so nothing in it is a keypoint), then ``frame_done``
     pulses for one cycle and the next frame may start.
 
+    Malformed input (``orbacc.model.video`` states the same rules for the model):
+
+    * a line whose ``tlast`` comes early (short line) or is missing at its last pixel (long
+      line) sets error bit 0; its pixels so far are kept, the rest of the frame is padded with
+      zeros (one per cycle, input stalled) and the rest of its beats, up to the next start of
+      frame, are dropped;
+    * a start of frame before the frame is complete (too few lines) sets bit 1; the frame is
+      padded and the start-of-frame beat begins the next frame;
+    * other beats outside a frame (before the first start of frame, extra lines after a
+      complete frame) are dropped and set bit 2 of the next frame's footer: they are seen only
+      after the footer of the frame before them has gone.
+    * the last pixel of a frame without ``tlast`` sets bit 0 of that frame (nothing to pad).
+
     Parameters
     ----------
     config : OrbConfig
@@ -105,41 +118,85 @@ class VideoIn(wiring.Component):
         y = Signal.like(self.y, name="next_y")
         count = Signal(range(self._flush + 1), name="flush_count")
         beat = Signal()
-        m.d.comb += [beat.eq(axis.tvalid & axis.tready), self.pixel.eq(axis.tdata)]
+        # A start of frame that arrived before the current frame was complete: its pixel waits
+        # here while the current frame is padded, then starts the next frame.
+        held = Signal(name="held_sof")
+        held_pixel = Signal.like(self.pixel, name="held_pixel")
+        # Set when a broken line ended the frame early: the rest of that frame's beats, up to
+        # the next start of frame, are dropped without flagging the next frame.
+        discard = Signal(name="discard")
+        last_x = Signal(name="last_x")
+        last_pixel = Signal(name="last_pixel")
+        m.d.comb += [beat.eq(axis.tvalid & axis.tready), self.pixel.eq(axis.tdata),
+                     last_x.eq(x == w - 1), last_pixel.eq(last_x & (y == h - 1))]
+
+        def start_frame(pixel):
+            m.d.comb += [self.en.eq(1), self.sof.eq(1), self.x.eq(0), self.y.eq(0),
+                         self.pixel.eq(pixel)]
+            m.d.sync += [x.eq(1 % w), y.eq(int(w == 1)),
+                         self.t_high.eq(self.threshold_high),
+                         self.t_low.eq(self.threshold_low if cfg.cell_size
+                                       else self.threshold_high)]
+
+        def advance():
+            with m.If(last_x):
+                m.d.sync += [x.eq(0), y.eq(y + 1)]
+            with m.Else():
+                m.d.sync += x.eq(x + 1)
+
+        def end_frame():
+            m.d.sync += [x.eq(0), y.eq(h), count.eq(0)]
+            m.next = "Flush"
 
         with m.FSM(name="video"):
             with m.State("Wait"):
-                # Beats before a start of frame are dropped and flagged.
-                m.d.comb += axis.tready.eq(~self.stall)
-                with m.If(beat):
-                    with m.If(axis.tuser[0]):
-                        m.d.comb += [self.en.eq(1), self.sof.eq(1),
-                                     self.x.eq(0), self.y.eq(0)]
-                        m.d.sync += [x.eq(1), y.eq(0),
-                                     self.t_high.eq(self.threshold_high),
-                                     self.t_low.eq(self.threshold_low if cfg.cell_size
-                                                   else self.threshold_high)]
-                        if w == 1:
-                            m.d.sync += [x.eq(0), y.eq(1)]
+                with m.If(held):
+                    with m.If(~self.stall):
+                        start_frame(held_pixel)
+                        m.d.sync += held.eq(0)
                         m.next = "Frame"
-                    with m.Else():
-                        m.d.sync += self.errors[2].eq(1)
+                with m.Else():
+                    # Beats before a start of frame are dropped and flagged.
+                    m.d.comb += axis.tready.eq(~self.stall)
+                    with m.If(beat):
+                        with m.If(axis.tuser[0]):
+                            start_frame(axis.tdata)
+                            m.d.sync += discard.eq(0)
+                            m.next = "Frame"
+                        with m.Elif(~discard):
+                            m.d.sync += self.errors[2].eq(1)
             with m.State("Frame"):
-                m.d.comb += [axis.tready.eq(~self.stall), self.x.eq(x), self.y.eq(y),
-                             self.en.eq(beat)]
+                m.d.comb += [axis.tready.eq(~self.stall), self.x.eq(x), self.y.eq(y)]
                 with m.If(beat):
-                    last_x = x == w - 1
                     with m.If(axis.tuser[0]):
-                        m.d.sync += self.errors[1].eq(1)
-                    with m.If(axis.tlast != last_x):
-                        m.d.sync += self.errors[0].eq(1)
-                    with m.If(last_x):
-                        m.d.sync += [x.eq(0), y.eq(y + 1)]
-                        with m.If(y == h - 1):
-                            m.d.sync += [y.eq(h), count.eq(0)]
-                            m.next = "Flush"
+                        # Early start of frame (too few lines, or a short frame): keep it for
+                        # the next frame and pad this one.
+                        m.d.sync += [self.errors[1].eq(1), held.eq(1), held_pixel.eq(axis.tdata)]
+                        m.next = "Pad"
                     with m.Else():
-                        m.d.sync += x.eq(x + 1)
+                        m.d.comb += self.en.eq(1)
+                        with m.If(last_pixel):
+                            m.d.sync += self.errors[0].eq(self.errors[0] | ~axis.tlast)
+                            end_frame()
+                        with m.Elif(axis.tlast != last_x):
+                            # Short line (tlast early) or long line (no tlast at the end):
+                            # the frame is padded and the rest of the stream up to the next
+                            # start of frame is dropped (and flagged).
+                            m.d.sync += [self.errors[0].eq(1), discard.eq(1)]
+                            advance()
+                            m.next = "Pad"
+                        with m.Else():
+                            advance()
+            with m.State("Pad"):
+                # Zero pixels complete a broken frame, so every stage drains exactly as after
+                # a whole frame and the next frame starts from a clean pipeline.
+                m.d.comb += [self.x.eq(x), self.y.eq(y), self.pixel.eq(0),
+                             self.en.eq(~self.stall)]
+                with m.If(~self.stall):
+                    with m.If(last_pixel):
+                        end_frame()
+                    with m.Else():
+                        advance()
             with m.State("Flush"):
                 m.d.comb += [self.x.eq(x), self.y.eq(y), self.en.eq(~self.stall)]
                 with m.If(~self.stall):

@@ -89,3 +89,61 @@ def test_top_output_backpressure():
     rng = np.random.default_rng(7)
     pattern = rng.random(200000) < 0.3
     check(OrbConfig(**BASE), ["noise"], ready=lambda c: bool(pattern[c % len(pattern)]))
+
+
+def run_stream(config, beats, footers, valid=lambda cycle: True):
+    """Drive raw beats (pixel, tuser, tlast); return the output beats split after each footer."""
+    dut = OrbTop(config)
+    out = [[]]
+
+    async def bench(ctx):
+        ctx.set(dut.m_axis.tready, 1)
+        i, cycle = 0, 0
+        while len(out) <= footers:
+            offer = i < len(beats) and valid(cycle)
+            if offer:
+                p, u, last = beats[i]
+                ctx.set(dut.s_axis.tdata, p)
+                ctx.set(dut.s_axis.tuser, u)
+                ctx.set(dut.s_axis.tlast, last)
+            ctx.set(dut.s_axis.tvalid, int(offer))
+            await ctx.delay(1e-9)
+            accepted = offer and ctx.get(dut.s_axis.tready)
+            if ctx.get(dut.m_axis.tvalid):
+                out[-1].append((ctx.get(dut.m_axis.tdata), ctx.get(dut.m_axis.tlast)))
+                if out[-1][-1][1]:
+                    out.append([])
+            await ctx.tick()
+            cycle += 1
+            i += accepted
+            assert cycle < 4 * len(beats) + 40000, "the core stopped"
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-8)
+    sim.add_testbench(bench)
+    sim.run()
+    return out[:footers]
+
+
+def test_malformed_frames_are_flagged_and_the_next_is_exact():
+    from orbacc.model import video
+
+    config = OrbConfig(**BASE)
+    cam, ast, noise = FRAMES["camera"], FRAMES["astronaut"], FRAMES["noise"]
+    good = video.beats_of
+    short = good(ast)
+    short = short[:30 * W + 10] + [(short[30 * W + 10][0], 0, 1)] + short[30 * W + 11:]  # tlast early
+    long_ = [b if i != 20 * W + W - 1 else (b[0], 0, 0) for i, b in enumerate(good(noise))]
+    stream = (good(cam) + short + good(cam)
+              + [(7, 0, 0)] * 5                            # junk between frames: bit 2 next
+              + long_ + good(ast)[:40 * W] + good(cam)     # long line; early start of frame
+              + good(noise))
+    frames = video.frames(stream, config)
+    assert [f.errors for f in frames] == [0, 1, 0, 5, 2, 0, 0]
+    got = run_stream(config, stream, len(frames),
+                     valid=lambda c: (c * 7919) % 11 != 0)  # and some tvalid gaps
+    for n, (frame, beats) in enumerate(zip(frames, got)):
+        want = extract(frame.image, config)
+        keypoints, footer = records.decode(beats)
+        assert footer == {**want.footer, "errors": frame.errors}, n
+        assert keypoints == want.records(), n
