@@ -27,7 +27,7 @@ holds a full row, so every candidate survives.
 
 import numpy as np
 
-__all__ = ["in_border", "select"]
+__all__ = ["in_border", "select", "band_buffer"]
 
 
 def in_border(y, x, config):
@@ -52,9 +52,16 @@ def select(y, x, strong, config):
     overflow : int
         Admitted candidates dropped for lack of room in the band buffer.
     """
+    _, survive, overflow = band_buffer(y, x, strong, config)
+    return survive, overflow
+
+
+def band_buffer(y, x, strong, config):
+    """Like :func:`select`, also returning ``kept``: the candidates the band buffer stores
+    (every kept candidate is described and read back; the survivors among them are sent)."""
     n = len(y)
     if n == 0:
-        return np.ones(0, bool), 0
+        return np.ones(0, bool), np.ones(0, bool), 0
     band = np.asarray(y) // config.band_rows
     cs = config.cell_size or config.width           # without cells: one cell per band
     cells_x = -(-config.width // cs)
@@ -69,4 +76,4 @@ def select(y, x, strong, config):
     before = np.concatenate([[0], np.cumsum(admitted)])[band_start]
     kept = admitted & (rank - before < config.band_depth)
     survive = kept & (strong | (first_strong[cell] == n))
-    return survive, int(admitted.sum() - kept.sum())
+    return kept, survive, int(admitted.sum() - kept.sum())

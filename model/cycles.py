@@ -1,0 +1,319 @@
+"""Cycle-accurate model of the accelerator's control: when every beat enters and leaves.
+
+Given the input beats, an input-valid pattern and an output-ready pattern, :func:`simulate`
+steps the core's control cycle by cycle exactly as the RTL does and reports the cycle of every
+accepted input beat, of every output beat (records and footers) and of every stall. What each
+record holds comes from the functional model; only *when* things happen is modelled here.
+
+Conventions
+-----------
+* Cycle n is the n-th rising clock edge after reset; a transfer happens at cycle n when
+  ``tvalid`` and ``tready`` are both high at that edge.
+* The source (input driver) holds one beat at a time: at cycle n it starts offering its next
+  beat when ``valid(n)`` is true, and keeps ``tvalid`` high until the beat is accepted (AXI).
+  ``m_axis.tready`` at cycle n is ``ready(n)``.
+* A *stall* is a cycle in which a beat is offered and not accepted.
+
+The control it reproduces (``hw/video.py``, ``hw/cells.py``, ``hw/top.py``):
+
+* The pixel pipeline advances (``en``) on each accepted pixel, on each padding pixel of a broken
+  frame and on each of the ``flush`` steps after a frame; it holds otherwise.
+* The description stage ``record_stage`` opens band j of a frame when the beat of row
+  ``j * band_rows + 21``, column 0, moves into it; that closes band j-1 and queues it for
+  emission. Opening a band whose bank (band sequence parity) is still being emitted, or closing
+  one when the 4-entry event queue is full, holds the whole pipeline (``stall``). The last band
+  of a frame is closed by ``frame_done``, one cycle after the flush.
+* Emission reads a closed band one record per cycle (when the 8-entry output queue has room for
+  two more), sends its survivors, clears the bank one cycle after the last read, and after the
+  last band of a frame sends the footer. Both queues are ``amaranth.lib.fifo.SyncFIFOBuffered``:
+  a beat written at cycle n can be read from cycle n + 2.
+"""
+
+import collections
+import dataclasses
+
+import numpy as np
+
+from . import cells, fast, nms, video
+from .gaussian import blur
+
+__all__ = ["duty", "Timeline", "simulate", "pipeline_timing"]
+
+_EVENT_DEPTH = 4
+_OUT_DEPTH = 8
+_DESC = 21
+
+
+def duty(fraction, seed):
+    """Return a seeded pattern ``cycle -> bool`` that is true for about ``fraction`` of cycles.
+
+    ``fraction`` 1 is always true. The pattern is the same for every caller with the same
+    arguments (numpy's PCG64 drawing blocks of 2**16 uniform numbers).
+    """
+    if not 0 < fraction <= 1:
+        raise ValueError(f"duty cycle must be in (0, 1], not {fraction!r}")
+    if fraction == 1:
+        return lambda cycle: True
+    blocks = {}
+
+    def pattern(cycle):
+        b = cycle >> 16
+        if b not in blocks:
+            rng = np.random.Generator(np.random.PCG64([seed, b]))
+            blocks[b] = rng.random(1 << 16) < fraction
+        return bool(blocks[b][cycle & 0xFFFF])
+    return pattern
+
+
+def pipeline_timing(config):
+    """The stage numbers of the RTL (``hw.top.timing``), computed without Amaranth."""
+    from orbacc.hw.top import timing                # the one place they are derived
+    return timing(config)
+
+
+@dataclasses.dataclass
+class Timeline:
+    """When things happened.
+
+    Attributes
+    ----------
+    inputs : list of int
+        Cycle of every accepted input beat (pixels and dropped beats), in order.
+    outputs : list of (int, bool)
+        Cycle of every output beat and whether it is a footer.
+    stalls : list of int
+        Cycles in which a beat was offered and not accepted.
+    peaks : dict
+        Peak occupancies: ``event_queue``, ``output_queue``, ``band_records`` (most records in
+        one band), ``keypoint_queue``.
+    cycles : int
+        Cycles until the last footer has left (its cycle + 1).
+    """
+
+    inputs: list
+    outputs: list
+    stalls: list
+    peaks: dict
+    cycles: int
+
+
+class _Fifo:
+    """``SyncFIFOBuffered`` of depth >= 2: an inner queue of depth - 1 and an output register."""
+
+    def __init__(self, depth):
+        self.inner = collections.deque()
+        self.reg = None
+        self.size = depth - 1
+        self.peak = 0
+
+    @property
+    def w_rdy(self):
+        return len(self.inner) != self.size
+
+    @property
+    def level(self):
+        return len(self.inner) + (self.reg is not None)
+
+    def step(self, w_en, data, r_en):
+        """One clock edge; return the value read (or None)."""
+        do_write = w_en and self.w_rdy
+        read = self.reg if (r_en and self.reg is not None) else None
+        if self.inner and (self.reg is None or r_en):
+            new_reg = self.inner.popleft()
+        elif r_en:
+            new_reg = None
+        else:
+            new_reg = self.reg
+        if do_write:
+            self.inner.append(data)
+        self.reg = new_reg
+        self.peak = max(self.peak, self.level)
+        return read
+
+
+def _bands(image, config):
+    """Per band of a frame: the survive flag of each kept record, in order; and the kept count
+    of the keypoint queue events (push, pop positions)."""
+    blurred = blur(image, config.gaussian)
+    corners = fast.detect(blurred if config.blur_before_fast else image, config)
+    keep = nms.suppress(corners, image.shape)
+    y, x, strong = corners.y[keep], corners.x[keep], corners.strong[keep]
+    inside = cells.in_border(y, x, config)
+    y, x, strong = y[inside], x[inside], strong[inside]
+    kept, survive, _ = cells.band_buffer(y, x, strong, config)
+    bands = collections.defaultdict(list)
+    for yy, s in zip(y[kept], survive[kept]):
+        bands[int(yy) // config.band_rows].append(bool(s))
+    return bands, y[kept], x[kept]
+
+
+def simulate(beats, config, valid=None, ready=None, max_cycles=None):
+    """Step the control of the core over a stream of input beats.
+
+    Parameters
+    ----------
+    beats : list of (pixel, tuser, tlast)
+        The input stream (``video.beats_of`` makes the beats of a well-formed frame).
+    config : OrbConfig
+    valid, ready : callable (cycle -> bool), optional
+        Input-valid and output-ready patterns (see :func:`duty`); always true by default.
+    max_cycles : int, optional
+        Give up after this many cycles (default: generous bound from the stream length).
+
+    Returns
+    -------
+    Timeline
+    """
+    valid = valid or (lambda c: True)
+    ready = ready or (lambda c: True)
+    t = pipeline_timing(config)
+    w, h = config.width, config.height
+    rows = config.band_rows
+    W = t["record_stage"]
+    flush = t["flush"]
+    bands_per_frame = -(-h // rows)
+
+    frames = [f for f in video.frames(beats, config) if f.complete]
+    contents = [_bands(f.image, config) for f in frames]
+    frame_index = 0                                  # frame being received by the core
+
+    # -- state (all reset to zero, as the RTL's) ------------------------------------------------
+    state, x, y, count, held = "Wait", 0, 0, 0, False
+    pos = collections.deque([(0, 0, -1)] * (W + 1), maxlen=W + 1)   # (x, y, frame) per stage
+    open_valid, open_band, open_frame, open_bank_bit = False, 0, -1, 0
+    busy, base = [False, False], 0
+    events, out = _Fifo(_EVENT_DEPTH), _Fifo(_OUT_DEPTH)
+    emit, ev, index, inflight, inflight_survive = "Idle", None, 0, False, False
+    footers_due = 0
+
+    i, offering = 0, False
+    inputs, outputs, stalls = [], [], []
+    limit = max_cycles or 8 * len(beats) + 100 * (config.band_depth + w) + 10000
+    n_footers = len(frames)
+    cycle = 0
+    while len([o for o in outputs if o[1]]) < n_footers:
+        if cycle >= limit:
+            raise RuntimeError(f"the core made no progress in {limit} cycles")
+        # -- combinational phase ---------------------------------------------------------------
+        nx, ny, nf = pos[W - 2] if W >= 2 else (x, y, frame_index)
+        n_row = ny - _DESC
+        n_valid = ny < h and 0 <= n_row < h
+        n_band = n_row // rows if n_valid else 0
+        opening = n_valid and (not open_valid or n_band != open_band)
+        n_bank = (base + n_band) & 1
+        stall = (opening and busy[n_bank]) or not events.w_rdy
+
+        if not offering and i < len(beats) and valid(cycle):
+            offering = True
+        pixel, tuser, tlast = beats[i] if offering else (0, 0, 0)
+        en, accept, frame_done, beat_pos = False, False, False, None
+        if state == "Wait":
+            if held:
+                if not stall:
+                    en, beat_pos = True, (0, 0)
+            elif offering and not stall:
+                accept = True
+                if tuser:
+                    en, beat_pos = True, (0, 0)
+        elif state == "Frame":
+            if offering and not stall:
+                accept = True
+                if not tuser:
+                    en, beat_pos = True, (x, y)
+        elif state in ("Pad", "Flush"):
+            if not stall:
+                en, beat_pos = True, (x, y)
+        elif state == "Done":
+            frame_done = not stall
+
+        if offering and not accept:
+            stalls.append(cycle)
+
+        close = (en and opening and open_valid) or (frame_done and open_valid)
+        close_event = None
+        if close:
+            f_contents = contents[open_frame][0] if 0 <= open_frame < len(contents) else {}
+            close_event = (open_bank_bit, f_contents.get(open_band, []), frame_done)
+
+        # Emission.
+        ev_r_en = emit == "Idle"
+        issue, out_w, out_data, band_done = False, False, None, False
+        if emit == "Band":
+            issue = index < len(ev[1]) and out.level < _OUT_DEPTH - 2
+            band_done = index == len(ev[1]) and not inflight
+        if inflight and inflight_survive:
+            out_w, out_data = True, False
+        footer_write = emit == "Footer" and out.w_rdy
+        if footer_write:
+            out_w, out_data = True, True
+        r_en = ready(cycle)
+        if r_en and out.reg is not None:
+            outputs.append((cycle, out.reg))
+
+        # -- clock edge ---------------------------------------------------------------------------
+        if accept:
+            inputs.append(cycle)
+        if en:
+            pos.appendleft((beat_pos[0], beat_pos[1], frame_index))
+        # Video.
+        if state == "Wait":
+            if held:
+                if not stall:
+                    held, state, x, y = False, "Frame", 1 % w, int(w == 1)
+            elif accept and tuser:
+                state, x, y = "Frame", 1 % w, int(w == 1)
+        elif state == "Frame" and accept:
+            if tuser:
+                held, state = True, "Pad"
+            else:
+                last_x = x == w - 1
+                if last_x and y == h - 1:
+                    state, x, y, count = "Flush", 0, h, 0
+                elif bool(tlast) != last_x:
+                    state = "Pad"
+                    x, y = (0, y + 1) if last_x else (x + 1, y)
+                else:
+                    x, y = (0, y + 1) if last_x else (x + 1, y)
+        elif state == "Pad" and not stall:
+            if x == w - 1 and y == h - 1:
+                state, x, y, count = "Flush", 0, h, 0
+            else:
+                x, y = (0, y + 1) if x == w - 1 else (x + 1, y)
+        elif state == "Flush" and not stall:
+            x, count = x + 1, count + 1
+            if count == flush:
+                state = "Done"
+        elif state == "Done" and frame_done:
+            state, x, y = "Wait", 0, 0
+            frame_index += 1
+        # Cells: bands and banks.
+        if en and opening:
+            open_valid, open_band, open_frame = True, n_band, nf
+            open_bank_bit = n_bank
+            busy[n_bank] = True
+        if frame_done:
+            open_valid = False
+            base = (base + bands_per_frame) & 1
+        got = events.step(close, close_event, ev_r_en)
+        # Emission.
+        if emit == "Idle" and got is not None:
+            emit, ev, index = "Band", got, 0
+        elif emit == "Band":
+            if issue:
+                index += 1
+            if band_done:
+                busy[ev[0]] = False
+                emit = "Footer" if ev[2] else "Idle"
+        elif emit == "Footer" and footer_write:
+            emit = "Idle"
+        inflight_survive = ev[1][index - 1] if issue else False
+        inflight = issue
+        out.step(out_w, out_data, r_en)
+        if accept:
+            i += 1
+            offering = False
+        cycle += 1
+
+    peaks = {"event_queue": events.peak, "output_queue": out.peak,
+             "band_records": max((len(v) for c in contents for v in c[0].values()), default=0)}
+    return Timeline(inputs, outputs, stalls, peaks, outputs[-1][0] + 1 if outputs else 0)
