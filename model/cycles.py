@@ -37,7 +37,7 @@ import numpy as np
 from . import cells, fast, nms, video
 from .gaussian import blur
 
-__all__ = ["duty", "Timeline", "simulate", "pipeline_timing"]
+__all__ = ["duty", "Timeline", "simulate", "pipeline_timing", "frame_period", "footer_latency"]
 
 _EVENT_DEPTH = 4
 _OUT_DEPTH = 8
@@ -145,6 +145,42 @@ def _bands(image, config):
     for yy, s in zip(y[kept], survive[kept]):
         bands[int(yy) // config.band_rows].append(bool(s))
     return bands, y[kept], x[kept]
+
+
+def frame_period(config):
+    """Cycles between the starts of back-to-back frames with no stall: ``width * height``
+    pixels, the ``flush`` steps and the cycle of ``frame_done``."""
+    return config.width * config.height + pipeline_timing(config)["flush"] + 1
+
+
+def footer_latency(config):
+    """Cycles from the last pixel of a frame to its footer, with nothing in its last band and no
+    backpressure (measured with :func:`simulate` on a flat frame; it depends on the pipeline's
+    stages only, not on the frame size)."""
+    side = 1 << (max(64, 2 * config.border + 2) - 1).bit_length()
+    small = config.replace(width=side, height=side, cell_size=min(config.cell_size, side))
+    flat = np.zeros((side, side), np.uint8)
+    timeline = simulate(video.beats_of(flat), small)
+    return timeline.outputs[-1][0] - timeline.inputs[-1]
+
+
+def _queue_peak(ky, kx, config, t):
+    """Most keypoints waiting between NMS and their description in one frame.
+
+    A kept keypoint enters the queue when NMS decides it (the beat ``candidate_offset`` rows
+    and columns after it) and leaves when the moments window is centred on it (the beat 15
+    columns and 21 rows after it); both are beats of the same raster, so the count follows
+    from beat indices alone.
+    """
+    if len(ky) == 0:
+        return 0
+    w = config.width
+    co = t["candidate_offset"]
+    push = (ky + co) * w + kx + co + t["candidate_stage"]
+    pop = (ky + _DESC) * w + kx + 15 + 1
+    moments = np.concatenate([push * 2 + 1, pop * 2])   # at equal times the pop comes first
+    delta = np.concatenate([np.ones(len(push), int), -np.ones(len(pop), int)])
+    return int(np.cumsum(delta[np.argsort(moments, kind="stable")]).max())
 
 
 def simulate(beats, config, valid=None, ready=None, max_cycles=None):
@@ -315,5 +351,7 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
         cycle += 1
 
     peaks = {"event_queue": events.peak, "output_queue": out.peak,
-             "band_records": max((len(v) for c in contents for v in c[0].values()), default=0)}
+             "band_records": max((len(v) for c in contents for v in c[0].values()), default=0),
+             "keypoint_queue": max((_queue_peak(c[1], c[2], config, t) for c in contents),
+                                   default=0)}
     return Timeline(inputs, outputs, stalls, peaks, outputs[-1][0] + 1 if outputs else 0)

@@ -7,7 +7,7 @@ from pathlib import Path
 from amaranth.back import verilog
 
 from orbacc.hw.top import OrbTop, timing
-from orbacc.model import records
+from orbacc.model import cycles, records
 
 __all__ = ["TOP_NAME", "verilog_text", "manifest", "write_core"]
 
@@ -57,7 +57,13 @@ def manifest(config, text):
             "latency_cycles": t["record_stage"],
             "latency_note": "en-cycles (accepted pixels or flush steps) from the pixel that "
                             "completes a keypoint's patch to its record in the band buffer",
-            "cycles_per_frame_min": w * h + t["flush"] + 1,
+            "cycles_per_frame": cycles.frame_period(config),
+            "cycles_per_frame_note": "back to back, no stall: width*height + flush + 1",
+            "footer_latency_cycles": cycles.footer_latency(config),
+            "throughput": "one pixel per cycle while the output takes every beat; the input "
+                          "stalls only for the flush after each frame, and when the bank of a "
+                          "band is still being emitted as the description reaches the band "
+                          "after next (possible only when m_axis__tready is low for long)",
             "band_rows": config.band_rows, "band_depth": config.band_depth,
             "keypoint_queue_depth": config.keypoint_queue_depth,
             "line_buffer_rows": {"raw": 37, "blurred": 37, "score": 3},

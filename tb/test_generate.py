@@ -7,7 +7,7 @@ from importlib import resources
 
 import pytest
 
-from orbacc.model import OrbConfig, records
+from orbacc.model import OrbConfig, cycles, records
 from orbacc.sim.cli import main
 from orbacc.sim.generator import TOP_NAME
 
@@ -38,7 +38,8 @@ def test_manifest(generated):
     assert {"clk", "rst", "s_axis__tready", "m_axis__tlast", "threshold_high"} <= set(ports)
     assert m["output"]["keypoint_fields"]["x"] == {"lsb": 256, "bits": 16}
     assert m["pipeline"]["latency_cycles"] > 0
-    assert m["pipeline"]["cycles_per_frame_min"] > 64 * 64
+    assert m["pipeline"]["cycles_per_frame"] == cycles.frame_period(OrbConfig().with_overrides(SMALL))
+    assert m["pipeline"]["footer_latency_cycles"] > m["pipeline"]["flush"]
 
 
 def test_verilog_lints_clean(generated):

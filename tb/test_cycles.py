@@ -1,0 +1,118 @@
+"""``orbacc.model.cycles`` against the RTL in amaranth.sim: the same cycle for every accepted
+input beat, every output beat and every stall."""
+
+import numpy as np
+import pytest
+from amaranth.sim import Simulator
+
+from orbacc.hw.top import OrbTop, timing
+from orbacc.model import OrbConfig, cycles, video
+from test_hw_top import BASE, FRAMES, H, W
+
+
+def rtl_timeline(config, beats, footers, valid, ready):
+    """Drive ``beats`` with the model's source rule and record when things happen."""
+    dut = OrbTop(config)
+    inputs, outputs, stalls = [], [], []
+
+    async def bench(ctx):
+        i, cycle, offering, done = 0, 0, False, 0
+        while done < footers:
+            if not offering and i < len(beats) and valid(cycle):
+                offering = True
+            if offering:
+                p, u, last = beats[i]
+                ctx.set(dut.s_axis.tdata, p)
+                ctx.set(dut.s_axis.tuser, u)
+                ctx.set(dut.s_axis.tlast, last)
+            ctx.set(dut.s_axis.tvalid, int(offering))
+            r = ready(cycle)
+            ctx.set(dut.m_axis.tready, int(r))
+            await ctx.delay(1e-9)
+            accepted = offering and ctx.get(dut.s_axis.tready)
+            if offering and not accepted:
+                stalls.append(cycle)
+            if accepted:
+                inputs.append(cycle)
+            if r and ctx.get(dut.m_axis.tvalid):
+                last = bool(ctx.get(dut.m_axis.tlast))
+                outputs.append((cycle, last))
+                done += last
+            await ctx.tick()
+            cycle += 1
+            if accepted:
+                i, offering = i + 1, False
+            assert cycle < 400000, "the core stopped"
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-8)
+    sim.add_testbench(bench)
+    sim.run()
+    return inputs, outputs, stalls
+
+
+def _dots():
+    # Isolated bright pixels on a 3-pixel lattice: a corner at every dot.
+    img = np.zeros((H, W), np.uint8)
+    img[::3, ::3] = 255
+    return img
+
+
+DENSE = dict(cell_size=8, threshold_low=1, threshold_high=5)
+
+
+@pytest.mark.parametrize("frames,changes,valid_duty,ready_duty", [
+    (["camera", "astronaut"], {}, 1.0, 1.0),            # no stalls
+    (["camera"], {}, 0.6, 1.0),                         # tvalid gaps
+    (["noise"], {"band_capacity": 6, **DENSE}, 1.0, 0.2),  # backpressure
+    (["noise", "dots"], DENSE, 0.7, 0.01),              # both; the bank stall holds the input
+    (["noise"], {"cell_size": 0, **{k: DENSE[k] for k in ("threshold_low", "threshold_high")}},
+     0.9, 0.02),                                        # one-row bands
+], ids=["free", "valid-gaps", "backpressure", "both-bank-stall", "rows"])
+def test_cycles_match_rtl(frames, changes, valid_duty, ready_duty):
+    config = OrbConfig(**{**BASE, **changes})
+    images = {**FRAMES, "dots": _dots()}
+    beats = [b for name in frames for b in video.beats_of(images[name])]
+    valid, ready = cycles.duty(valid_duty, 11), cycles.duty(ready_duty, 12)
+    model = cycles.simulate(beats, config, valid, ready)
+    rtl = rtl_timeline(config, beats, len(frames), valid, ready)
+    assert model.inputs == rtl[0]
+    assert model.outputs == rtl[1]
+    assert model.stalls == rtl[2]
+
+
+def test_cycles_match_rtl_on_malformed_frames():
+    config = OrbConfig(**BASE)
+    good = video.beats_of
+    short = good(FRAMES["noise"])
+    short = short[:30 * W + 5] + [(1, 0, 1)] + short[30 * W + 6:]
+    beats = (good(FRAMES["camera"]) + short + [(3, 0, 0)] * 7
+             + good(FRAMES["camera"])[:2000] + good(FRAMES["noise"]))
+    valid, ready = cycles.duty(0.8, 3), cycles.duty(0.1, 4)
+    model = cycles.simulate(beats, config, valid, ready)
+    footers = sum(last for _, last in model.outputs)
+    assert footers == 4
+    assert (model.inputs, model.outputs, model.stalls) == rtl_timeline(config, beats, footers,
+                                                                       valid, ready)
+
+
+def test_frame_period_without_stalls_is_pixels_plus_flush():
+    """Back to back with no backpressure, a frame takes width*height + flush + 1 cycles (the
+    pixels, the flush and the cycle of frame_done), as the manifest says."""
+    config = OrbConfig(**BASE)
+    beats = video.beats_of(FRAMES["camera"]) * 3
+    model = cycles.simulate(beats, config)
+    starts = [model.inputs[k * W * H] for k in range(3)]
+    period = timing(config)["flush"] + W * H + 1
+    assert [b - a for a, b in zip(starts, starts[1:])] == [period, period]
+    assert cycles.frame_period(config) == period
+    assert len(model.stalls) == 2 * (timing(config)["flush"] + 1)
+
+
+def test_duty_patterns_are_reproducible():
+    a, b = cycles.duty(0.3, 5), cycles.duty(0.3, 5)
+    seq = [a(c) for c in range(200000)]
+    assert seq == [b(c) for c in range(200000)]
+    assert 0.28 < np.mean(seq) < 0.32
+    with pytest.raises(ValueError, match="duty cycle"):
+        cycles.duty(0, 1)
