@@ -147,3 +147,46 @@ def test_malformed_frames_are_flagged_and_the_next_is_exact():
         keypoints, footer = records.decode(beats)
         assert footer == {**want.footer, "errors": frame.errors}, n
         assert keypoints == want.records(), n
+
+
+def test_thresholds_change_at_the_next_start_of_frame():
+    config = OrbConfig(**BASE)
+    dut = OrbTop(config)
+    frames = [FRAMES["camera"], FRAMES["camera"], FRAMES["astronaut"]]
+    # (high, low) written in the middle of frame k, taking effect from frame k + 1.
+    writes = [(40, 15), (10, 3), (10, 3)]
+    out = []
+
+    async def bench(ctx):
+        ctx.set(dut.m_axis.tready, 1)
+        for k, img in enumerate(frames):
+            pixels, i, beats = img.ravel(), 0, []
+            while not (beats and beats[-1][1]):
+                if i == len(pixels) // 2:
+                    ctx.set(dut.threshold_high, writes[k][0])
+                    ctx.set(dut.threshold_low, writes[k][1])
+                if i < len(pixels):
+                    ctx.set(dut.s_axis.tvalid, 1)
+                    ctx.set(dut.s_axis.tdata, int(pixels[i]))
+                    ctx.set(dut.s_axis.tuser, int(i == 0))
+                    ctx.set(dut.s_axis.tlast, int(i % W == W - 1))
+                else:
+                    ctx.set(dut.s_axis.tvalid, 0)
+                await ctx.delay(1e-9)
+                accepted = ctx.get(dut.s_axis.tready) and i < len(pixels)
+                if ctx.get(dut.m_axis.tvalid):
+                    beats.append((ctx.get(dut.m_axis.tdata), ctx.get(dut.m_axis.tlast)))
+                await ctx.tick()
+                i += accepted
+            out.append(beats)
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-8)
+    sim.add_testbench(bench)
+    sim.run()
+    used = [(config.threshold_high, config.threshold_low)] + writes[:-1]
+    for img, (high, low), beats in zip(frames, used, out):
+        want = extract(img, config.replace(threshold_high=high, threshold_low=low))
+        keypoints, footer = records.decode(beats)
+        assert keypoints == want.records() and footer == want.footer, (high, low)
+    assert len(out[1]) != len(out[0])        # the change is visible
