@@ -32,6 +32,7 @@ from .video import axis_signature
 __all__ = ["Cells"]
 
 _OUT_DEPTH = 8
+_EVENT_DEPTH = 4
 
 
 class Cells(wiring.Component):
@@ -85,6 +86,9 @@ class Cells(wiring.Component):
             "errors":       In(16),
             "stall":        Out(1),
             "m_axis":       Out(axis_signature(records.BEAT_BITS)),
+            "peak_band":    Out(range(c.band_depth + 1)),
+            "peak_events":  Out(range(_EVENT_DEPTH + 1)),
+            "peak_output":  Out(range(_OUT_DEPTH + 1)),
         })
 
     @property
@@ -160,7 +164,7 @@ class Cells(wiring.Component):
         ev_layout = [("rbank", 1), ("fbank", bank_bits), ("count", (depth).bit_length()),
                      ("last", 1), ("candidates", 32), ("overflow", 32), ("errors", 16)]
         m.submodules.events = events = SyncFIFOBuffered(
-            width=sum(w for _, w in ev_layout), depth=4)
+            width=sum(w for _, w in ev_layout), depth=_EVENT_DEPTH)
 
         def event(**values):
             parts = []
@@ -274,6 +278,14 @@ class Cells(wiring.Component):
                     m.d.comb += [out.w_en.eq(1), out.w_data.eq(Cat(footer, Const(1, 1)))]
                     m.d.sync += [kp_count.eq(0), kp_strong.eq(0)]
                     m.next = "Idle"
+
+        # Peak occupancies since reset, for sizing (``orbacc cycles`` reports them).
+        with m.If(close & (wcount_next > self.peak_band)):
+            m.d.sync += self.peak_band.eq(wcount_next)
+        with m.If(events.level > self.peak_events):
+            m.d.sync += self.peak_events.eq(events.level)
+        with m.If(out.level > self.peak_output):
+            m.d.sync += self.peak_output.eq(out.level)
 
         m.d.comb += [
             self.m_axis.tdata.eq(out.r_data[:records.BEAT_BITS]),

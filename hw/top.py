@@ -21,7 +21,7 @@ completes 6 beats later at the BRIEF input; ``blur_delay`` and ``bin_delay`` mak
 """
 
 from amaranth.hdl import Cat, Const, Module, Mux, Signal, signed, unsigned
-from amaranth.lib import wiring
+from amaranth.lib import data, wiring
 from amaranth.lib.fifo import SyncFIFOBuffered
 from amaranth.lib.wiring import In, Out
 
@@ -41,12 +41,22 @@ from .moments import Moments
 from .nms import Nms
 from .video import VideoIn, axis_signature
 
-__all__ = ["OrbTop", "timing"]
+__all__ = ["OrbTop", "timing", "status_layout"]
 
 #: Rows of the raw and blurred line buffers: the patch side (2 * 18 + 1).
 _ROWS = 2 * model_brief.REACH + 1
 #: Description centre offset from the beat at the BRIEF input: REACH + blur radius.
 _DESC = model_brief.REACH + 3
+
+
+def status_layout(config):
+    """Peak occupancies since reset: what ``orbacc cycles`` reads to size the buffers."""
+    return data.StructLayout({
+        "peak_keypoint_queue": range(config.keypoint_queue_depth + 1),
+        "peak_band_records":   range(config.band_depth + 1),
+        "peak_event_queue":    range(5),
+        "peak_output_queue":   range(9),
+    })
 
 
 def timing(config):
@@ -113,6 +123,7 @@ class OrbTop(wiring.Component):
             "m_axis":         Out(axis_signature(records.BEAT_BITS)),
             "threshold_high": In(8, init=config.threshold_high),
             "threshold_low":  In(8, init=config.threshold_low),
+            "status":         Out(status_layout(config)),
         })
 
     @property
@@ -227,6 +238,12 @@ class OrbTop(wiring.Component):
                                                        depth=cfg.keypoint_queue_depth)
         m.d.comb += [kq.w_en.eq(cells.k_valid),
                      kq.w_data.eq(Cat(kx[:cfg.x_bits], ky[:cfg.y_bits], nms_score, nms_strong))]
+        peak_kq = self.status.peak_keypoint_queue
+        with m.If(kq.level > peak_kq):
+            m.d.sync += peak_kq.eq(kq.level)
+        m.d.comb += [self.status.peak_band_records.eq(cells.peak_band),
+                     self.status.peak_event_queue.eq(cells.peak_events),
+                     self.status.peak_output_queue.eq(cells.peak_output)]
         head_x = kq.r_data[:cfg.x_bits]
         head_y = kq.r_data[cfg.x_bits:cfg.x_bits + cfg.y_bits]
         head_rest = kq.r_data[cfg.x_bits + cfg.y_bits:]

@@ -13,7 +13,7 @@ from test_hw_top import BASE, FRAMES, H, W
 def rtl_timeline(config, beats, footers, valid, ready):
     """Drive ``beats`` with the model's source rule and record when things happen."""
     dut = OrbTop(config)
-    inputs, outputs, stalls = [], [], []
+    inputs, outputs, stalls, peaks = [], [], [], {}
 
     async def bench(ctx):
         i, cycle, offering, done = 0, 0, False, 0
@@ -43,12 +43,15 @@ def rtl_timeline(config, beats, footers, valid, ready):
             if accepted:
                 i, offering = i + 1, False
             assert cycle < 400000, "the core stopped"
+        status = ctx.get(dut.status)
+        peaks.update({name: int(getattr(status, "peak_" + name)) for name in
+                      ("keypoint_queue", "band_records", "event_queue", "output_queue")})
 
     sim = Simulator(dut)
     sim.add_clock(1e-8)
     sim.add_testbench(bench)
     sim.run()
-    return inputs, outputs, stalls
+    return inputs, outputs, stalls, peaks
 
 
 def _dots():
@@ -79,6 +82,7 @@ def test_cycles_match_rtl(frames, changes, valid_duty, ready_duty):
     assert model.inputs == rtl[0]
     assert model.outputs == rtl[1]
     assert model.stalls == rtl[2]
+    assert model.peaks == rtl[3]
 
 
 def test_cycles_match_rtl_on_malformed_frames():
@@ -92,8 +96,8 @@ def test_cycles_match_rtl_on_malformed_frames():
     model = cycles.simulate(beats, config, valid, ready)
     footers = sum(last for _, last in model.outputs)
     assert footers == 4
-    assert (model.inputs, model.outputs, model.stalls) == rtl_timeline(config, beats, footers,
-                                                                       valid, ready)
+    assert (model.inputs, model.outputs, model.stalls, model.peaks) == \
+        rtl_timeline(config, beats, footers, valid, ready)
 
 
 def test_frame_period_without_stalls_is_pixels_plus_flush():
