@@ -175,6 +175,28 @@ def build_parser():
                         help="also draw the keypoints on the image into this picture")
     detect.set_defaults(handler=_detect)
 
+    cyc = commands.add_parser(
+        "cycles", help="predict or measure when every beat enters and leaves the core",
+        description="Stream one image through the core (cycle model or RTL) with seeded "
+                    "input-valid and output-ready patterns and write, as JSON, the cycle of "
+                    "each output beat, the totals and the peak buffer occupancies. Every "
+                    "backend writes the same file for the same inputs.",
+        epilog="Backends: " + "; ".join(f"{k}: {v[1]}" for k, v in CYCLE_BACKENDS.items()) + ".")
+    cyc.add_argument("image", metavar="IMAGE", help="image file, or skimage:NAME")
+    cyc.add_argument("--backend", required=True, choices=list(CYCLE_BACKENDS), metavar="B",
+                     help="one of " + ", ".join(CYCLE_BACKENDS))
+    _add_config_arguments(cyc)
+    for side in ("valid", "ready"):
+        cyc.add_argument(f"--{side}-duty", type=_duty, default=1.0, metavar="D",
+                         help=f"fraction of cycles with t{side} offered (0 < D <= 1; default 1)")
+        cyc.add_argument(f"--{side}-seed", type=int, default=0, metavar="S",
+                         help=f"seed of the t{side} pattern (default 0)")
+    cyc.add_argument("--frames", type=int, default=1, metavar="N",
+                     help="stream the image N times back to back (default 1)")
+    cyc.add_argument("--json", required=True, metavar="OUT", dest="json_out",
+                     help="output JSON file ('-' for stdout)")
+    cyc.set_defaults(handler=_cycles)
+
     generate = commands.add_parser(
         "generate", help="write the Verilog of the core and its manifest",
         description="Write the Verilog top (orbacc_top.v) of the configured core and "
@@ -184,6 +206,93 @@ def build_parser():
                           help="output directory (created if needed)")
     generate.set_defaults(handler=_generate)
     return parser
+
+
+# -- cycles -----------------------------------------------------------------------------------
+
+
+def _model_cycles(beats, config, valid, ready):
+    from orbacc.model import cycles
+    return cycles.simulate(beats, config, valid, ready)
+
+
+#: name -> (run(beats, config, valid, ready) -> cycles.Timeline, help)
+CYCLE_BACKENDS = {"model": (_model_cycles, "the cycle-accurate model (orbacc.model.cycles)")}
+
+
+def register_cycle_backend(name, run, help):
+    """Add (or replace) an ``orbacc cycles`` backend."""
+    CYCLE_BACKENDS[name] = (run, help)
+
+
+def _duty(text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"duty must be a number in (0, 1], not {text!r}") from None
+    if not 0 < value <= 1:
+        raise argparse.ArgumentTypeError(f"duty must be in (0, 1], not {text!r}")
+    return value
+
+
+def cycles_document(timeline, config, image, source, args):
+    """Return the JSON document of one ``cycles`` run: the same for every backend."""
+    footers = [c for c, last in timeline.outputs if last]
+    frame_inputs = config.width * config.height
+    return {
+        "config": config.to_dict(),
+        "image": {"width": int(image.shape[1]), "height": int(image.shape[0]), "source": source},
+        "frames": args.frames,
+        "patterns": {"valid": {"duty": args.valid_duty, "seed": args.valid_seed},
+                     "ready": {"duty": args.ready_duty, "seed": args.ready_seed}},
+        "outputs": [{"cycle": c, "footer": bool(last)} for c, last in timeline.outputs],
+        "totals": {
+            "cycles": timeline.cycles,
+            "cycles_per_frame": [b - a for a, b in zip([-1] + footers, footers)],
+            "input_beats": len(timeline.inputs),
+            "first_input": timeline.inputs[0] if timeline.inputs else None,
+            "last_input": timeline.inputs[-1] if timeline.inputs else None,
+            "stall_cycles": len(timeline.stalls),
+            "latency": [f - timeline.inputs[(k + 1) * frame_inputs - 1]
+                        for k, f in enumerate(footers)],
+        },
+        "peaks": dict(sorted(timeline.peaks.items())),
+    }
+
+
+def _cycles(args):
+    from orbacc.model import cycles, video
+
+    config = _load_config(args)
+    config.require_exact("the cycle model")
+    if args.frames < 1:
+        raise UsageError(f"--frames must be at least 1, not {args.frames}")
+    json_out = None if args.json_out == "-" else Path(args.json_out)
+    image, note = load_image(args.image)
+    h, w = image.shape
+    if (w, h) != (config.width, config.height):
+        raise UsageError(f"image {args.image} is {w}x{h} but the configuration is "
+                         f"{config.width}x{config.height}; add --set width={w} --set height={h}")
+    if json_out is not None:
+        _prepare_output(json_out)
+    if note:
+        print(f"{PROG} cycles: note: {args.image}: {note}", file=sys.stderr)
+    beats = video.beats_of(image) * args.frames
+    run = CYCLE_BACKENDS[args.backend][0]
+    start = time.perf_counter()
+    timeline = run(beats, config, cycles.duty(args.valid_duty, args.valid_seed),
+                   cycles.duty(args.ready_duty, args.ready_seed))
+    seconds = time.perf_counter() - start
+    doc = cycles_document(timeline, config, image, args.image, args)
+    text = json.dumps(doc, sort_keys=True, indent=1) + "\n"
+    if json_out is None:
+        sys.stdout.write(text)
+    else:
+        _write_atomic(json_out, text.encode())
+    print(f"{PROG} cycles: {timeline.cycles} cycles, {len(timeline.stalls)} stall cycles, "
+          f"{len(timeline.outputs)} output beats in {seconds:.1f} s -> {args.json_out}",
+          file=sys.stderr)
+    return 0
 
 
 # -- generate ---------------------------------------------------------------------------------
