@@ -190,3 +190,53 @@ def test_thresholds_change_at_the_next_start_of_frame():
         keypoints, footer = records.decode(beats)
         assert keypoints == want.records() and footer == want.footer, (high, low)
     assert len(out[1]) != len(out[0])        # the change is visible
+
+
+def test_reset_in_mid_frame_recovers():
+    from amaranth.hdl import ClockDomain, Module
+
+    config = OrbConfig(**BASE)
+    dut = OrbTop(config)
+    top = Module()
+    top.domains.sync = sync = ClockDomain("sync")  # a reset the testbench drives
+    top.submodules.dut = dut
+    half = FRAMES["noise"].ravel()[: W * H // 2]
+    full = FRAMES["camera"]
+    out = []
+
+    async def bench(ctx):
+        ctx.set(dut.m_axis.tready, 1)
+        for i, p in enumerate(half):                    # half a frame, then reset
+            ctx.set(dut.s_axis.tvalid, 1)
+            ctx.set(dut.s_axis.tdata, int(p))
+            ctx.set(dut.s_axis.tuser, int(i == 0))
+            ctx.set(dut.s_axis.tlast, int(i % W == W - 1))
+            await ctx.tick()
+        ctx.set(dut.s_axis.tvalid, 0)
+        ctx.set(sync.rst, 1)
+        await ctx.delay(3e-8)                            # three clock edges in reset
+        ctx.set(sync.rst, 0)
+        await ctx.tick()
+        pixels, i = full.ravel(), 0
+        while not (out and out[-1][1]):
+            if i < len(pixels):
+                ctx.set(dut.s_axis.tvalid, 1)
+                ctx.set(dut.s_axis.tdata, int(pixels[i]))
+                ctx.set(dut.s_axis.tuser, int(i == 0))
+                ctx.set(dut.s_axis.tlast, int(i % W == W - 1))
+            else:
+                ctx.set(dut.s_axis.tvalid, 0)
+            await ctx.delay(1e-9)
+            accepted = ctx.get(dut.s_axis.tready) and i < len(pixels)
+            if ctx.get(dut.m_axis.tvalid):
+                out.append((ctx.get(dut.m_axis.tdata), ctx.get(dut.m_axis.tlast)))
+            await ctx.tick()
+            i += accepted
+
+    sim = Simulator(top)
+    sim.add_clock(1e-8)
+    sim.add_testbench(bench)
+    sim.run()
+    want = extract(full, config)
+    keypoints, footer = records.decode(out)
+    assert keypoints == want.records() and footer == want.footer
