@@ -155,6 +155,8 @@ def _add_config_arguments(parser):
 
 def build_parser():
     """Build the argument parser (backend choices are read from :data:`BACKENDS` now)."""
+    from . import backends          # the simulator backends add themselves (verilator, icarus)
+    backends.register()
     parser = _Parser(prog=PROG, description="ORB feature-extraction accelerator generator.")
     parser.add_argument("--version", action="version", version=f"{PROG} {_version()}")
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
