@@ -14,6 +14,9 @@ demo: setup
 	    --json $(OUT)/astronaut.model.json --overlay $(OUT)/astronaut.model.png
 	orbacc detect skimage:astronaut --set width=512 height=512 --backend opencv \
 	    --json $(OUT)/astronaut.opencv.json --overlay $(OUT)/astronaut.opencv.png
+	orbacc detect skimage:astronaut --set width=512 height=512 --backend verilator \
+	    --json $(OUT)/astronaut.verilator.json --overlay $(OUT)/astronaut.verilator.png
+	$(PYTHON) scripts/compare_detect.py $(OUT)/astronaut.model.json $(OUT)/astronaut.verilator.json
 	$(PYTHON) scripts/bench_model.py --runs 9
 
 test: setup
