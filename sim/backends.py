@@ -37,9 +37,9 @@ What the Verilator build of the full core gets from here, beyond :mod:`orbacc.si
 Icarus simulates :func:`icarus_source`, the generated Verilog without the debug copies that
 Amaranth emits for the fields and elements of ``lib.data`` views (``assign \\o[3]  = o[223:168];``),
 when nothing reads them. Icarus re-evaluates every such part-select reader whenever any part
-of a vector assembled from many part-assigns changes, and on the full core that made it four
-to five times slower (at 64x64, about 30 instead of 120-150 cycles/s in a frame's steady
-state; 55 instead of 280 over its first rows). Removing a net that nothing
+of a vector assembled from many part-assigns changes, and on the full core that made it three
+to five times slower (64x64 camera crop: 46 instead of 164 cycles/s over a frame; 55 instead
+of 280 over its first rows). Removing a net that nothing
 reads, with its one driver, changes no behaviour; ``orbacc_top.v`` itself stays as generated
 and Verilator builds it unchanged.
 """
@@ -138,7 +138,8 @@ def _design_stamp(config):
     for package in ("orbacc.hw", "orbacc.model"):
         root = resources.files(package)
         for path in sorted(Path(str(root)).rglob("*")):
-            if path.is_file() and path.suffix in (".py", ".json") and "__pycache__" not in path.parts:
+            if (path.is_file() and path.suffix in (".py", ".json")
+                    and "__pycache__" not in path.parts):
                 digest.update(path.name.encode())
                 digest.update(path.read_bytes())
     return digest.hexdigest()
@@ -495,6 +496,7 @@ def register():
     """Register the backends ``verilator`` and ``icarus`` of ``orbacc detect``."""
     from . import cli
 
-    for sim, text in (("verilator", "generated core in cocotb on Verilator"),
-                      ("icarus", "generated core in cocotb on Icarus Verilog (slow: small frames)")):
+    for sim, text in (
+            ("verilator", "generated core in cocotb on Verilator"),
+            ("icarus", "generated core in cocotb on Icarus Verilog (slow: small frames)")):
         cli.register_backend(sim, _cli_runner(sim), text, _extras)

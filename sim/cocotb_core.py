@@ -41,7 +41,6 @@ core samples), and writes made there take effect after it.
 """
 
 import dataclasses
-import json
 import logging
 import time
 import warnings
@@ -488,7 +487,8 @@ class Scoreboard:
             return
         want = want_kps[self._index]
         if got != want:
-            diff = ", ".join(f"{k}: RTL {got[k]} model {want[k]}" for k in want if got[k] != want[k])
+            diff = ", ".join(f"{k}: RTL {got[k]} model {want[k]}"
+                             for k in want if got[k] != want[k])
             self._fail(f"{where}: record {self._index} of {len(want_kps)} differs ({diff}); "
                        f"RTL {got}; model {want}")
             return
@@ -519,7 +519,8 @@ class CoreTB:
         rng = np.random.default_rng(args.get("seed", 0))
         self.clock = Clock(dut.clk, CLOCK_NS, unit="ns")
         self.model = CoreModel(self.config, self.frames, self.thresholds)
-        self.scoreboard = Scoreboard(self.model, self.names, len(self.frames), args.get("check", True))
+        self.scoreboard = Scoreboard(self.model, self.names, len(self.frames),
+                                     args.get("check", True))
         self.received = []
         if self.kind == "lean":
             pixels = sum(img.size for img in self.frames)

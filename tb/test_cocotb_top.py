@@ -8,18 +8,22 @@ one simulator run; the cocotb module compares every record and footer with
 back-pressure cases reuse the ``defaults`` build (runs in one build folder take turns on a
 lock, so ``pytest -n 2`` is safe).
 
-Frame sizes: Icarus runs the full core at about 40-150 cycles/s (a 64 x 64 frame takes 30-100
-s), so its cases use 64 x 64 frames (border 21, cells of 16) and one or two frames each;
+Frame sizes: Icarus runs the full core at about 100-340 cycles/s (a 64 x 64 frame takes 12-40
+s, two to three times more on a busy machine), so its cases use 64 x 64 frames (border 21,
+cells of 16) and one or two frames each;
 Verilator runs 160 x 120 frames (default border and cells) and every stimulus on every
 configuration, and one full 640 x 480 photograph.
 
 Stimuli: crops of photographs (scikit-image camera, astronaut, coffee), uniform noise, flat
 black and white frames, a saturated frame (random 0/255 pixels), a lattice of bright pixels
-(``x = 2y mod 4``: every pixel's ring is dark, so every lattice point is a corner, one per
-2 x 2 block, the most strict 3 x 3 NMS allows; at 160 x 120 it overflows the bands) on a
+(``x = 2y mod 4``: no lattice point has another on its ring, so every one is a corner, one
+per 2 x 2 block, the most strict 3 x 3 NMS allows; at 160 x 120 it overflows the bands) on a
 wavy background that spreads the angles over all bins, and frames with two strong and four
 weak points in every cell (and in a checkerboard of cells, weak points only). One frame of
 each Verilator run uses run-time thresholds other than the configuration's.
+
+Also: ``orbacc detect --backend verilator`` against ``--backend model`` (same keypoints and
+footer), a build failure as one error line, and :func:`orbacc.sim.backends.icarus_source`.
 """
 
 import time
@@ -171,7 +175,8 @@ def _require(sim):
 
 def _run(sim, config_name, config, names, frames, record_property, **kwargs):
     started = time.perf_counter()
-    done = backends.run_frames(frames, config, sim, build_dir=BUILD_ROOT / f"top-{config_name}-{sim}",
+    done = backends.run_frames(frames, config, sim,
+                               build_dir=BUILD_ROOT / f"top-{config_name}-{sim}",
                                names=names, check=True, **kwargs)
     total = time.perf_counter() - started
     m = done.metrics
@@ -216,7 +221,8 @@ def test_core_vga_photograph(record_property):
 
 
 @pytest.mark.parametrize("sim, config_name", [
-    pytest.param(sim, name, id=f"{sim}-{name}") for sim in ("verilator", "icarus") for name in CONFIGS])
+    pytest.param(sim, name, id=f"{sim}-{name}")
+    for sim in ("verilator", "icarus") for name in CONFIGS])
 def test_core_matches_model(sim, config_name, record_property):
     """Every record and footer of every frame, streamed back to back, equals the model's."""
     _require(sim)
@@ -235,7 +241,8 @@ BACKPRESSURE = {
 }
 
 
-@pytest.mark.parametrize("sim, driver", [("verilator", "axi"), ("verilator", "lean"), ("icarus", "axi")],
+@pytest.mark.parametrize("sim, driver",
+                         [("verilator", "axi"), ("verilator", "lean"), ("icarus", "axi")],
                          ids=["verilator-backpressure-axi", "verilator-backpressure-lean",
                               "icarus-backpressure-axi"])
 def test_core_backpressure(sim, driver, record_property):
@@ -255,7 +262,8 @@ def test_core_backpressure(sim, driver, record_property):
 @pytest.mark.slow
 def test_core_icarus_unpruned(record_property):
     """Icarus on the generator's Verilog exactly as written (with the debug copies that
-    :func:`orbacc.sim.backends.icarus_source` drops for speed): about five times slower."""
+    :func:`orbacc.sim.backends.icarus_source` drops for speed): three to five times slower
+    (about 100 s for this frame)."""
     _require("icarus")
     config = _config("icarus", "defaults")
     _run("icarus", "unpruned", config, ["camera"], [make_frame("camera", config)],
@@ -316,8 +324,10 @@ def test_cli_build_failure_is_one_line(tmp_path, monkeypatch, capsys):
     image = tmp_path / "flat.png"
     cv2.imwrite(str(image), np.zeros((config.height, config.width), np.uint8))
     status = cli.main(["detect", str(image), "--backend", "icarus", "--set", "width=64",
-                       "height=64", "border=21", "cell_size=16", "--json", str(tmp_path / "o.json")])
+                       "height=64", "border=21", "cell_size=16",
+                       "--json", str(tmp_path / "o.json")])
     err = capsys.readouterr().err.strip().splitlines()
     assert status == 2 and len(err) == 1
-    assert err[0].startswith("orbacc: error: backend icarus: the simulator could not build the core")
+    assert err[0].startswith("orbacc: error: backend icarus: "
+                             "the simulator could not build the core")
     assert "syntax error" in err[0] and "build.log" in err[0]
