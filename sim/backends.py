@@ -53,7 +53,6 @@ import importlib.metadata
 import json
 import os
 import re
-import secrets
 import shutil
 import time
 from importlib import resources
@@ -65,6 +64,7 @@ from orbacc.model import ConfigError, Features, OrbConfig
 from orbacc.model import cordic, records
 
 from . import runner
+from .verilog import write_if_changed
 
 __all__ = ["SIMULATORS", "CACHE_ENV", "TOPLEVEL", "TEST_MODULE", "VERILATOR_OPT_FAST",
            "cache_root", "core_build_dir", "icarus_source", "prepare_core", "run_frames",
@@ -145,21 +145,6 @@ def _design_stamp(config):
     return digest.hexdigest()
 
 
-def _write_if_changed(path, text):
-    try:
-        if path.read_text() == text:
-            return
-    except FileNotFoundError:
-        pass
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 _ALIAS = re.compile(r"^\s*assign (\\\S*\[\S* ) = [^;]*;$")
 
 
@@ -222,9 +207,9 @@ def prepare_core(config, build_dir, sim="verilator", icarus_prune=True):
     assert TOP_NAME == TOPLEVEL
     started = time.perf_counter()
     text = verilog_text(config)
-    _write_if_changed(source, text)
+    write_if_changed(source, text)
     if prune:
-        _write_if_changed(target, icarus_source(text))
+        write_if_changed(target, icarus_source(text))
     else:
         (build_dir / f"{TOPLEVEL}.icarus.v").unlink(missing_ok=True)
     stamp_path.write_text(stamp)

@@ -35,7 +35,6 @@ def _ports(text):
 def manifest(config, text):
     """Return the manifest of the core (a JSON-ready dict), given its Verilog ``text``."""
     t = timing(config)
-    w, h = config.width, config.height
     return {
         "top": TOP_NAME,
         "config": config.to_dict(),

@@ -27,7 +27,7 @@ from amaranth.back import verilog
 from amaranth.hdl import Module, Value
 from amaranth.lib import data, wiring
 
-__all__ = ["generate", "FlatPorts", "port_name", "escaped_ports", "SV_KEYWORDS"]
+__all__ = ["generate", "write_if_changed", "FlatPorts", "port_name", "escaped_ports", "SV_KEYWORDS"]
 
 #: Reserved words of IEEE 1800-2017 (Annex B), a superset of those of Verilog-2005.
 SV_KEYWORDS = frozenset("""
@@ -79,9 +79,16 @@ def generate(component, name, path):
     text = verilog.convert(component, name=name, emit_src=False)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    write_if_changed(path, text)
+    return path
+
+
+def write_if_changed(path, text):
+    """Write ``text`` to ``path`` unless it already holds it (build caches stay valid)."""
+    path = Path(path)
     try:
         if path.read_text() == text:
-            return path
+            return
     except FileNotFoundError:
         pass
     # Write and rename, so that a reader (another pytest-xdist worker) never sees half a file;
@@ -93,7 +100,6 @@ def generate(component, name, path):
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    return path
 
 
 def escaped_ports(text, module=None):
