@@ -20,7 +20,7 @@ The orientation bin of a keypoint tagged at stage 1 (moments centre) must meet i
 completes 6 beats later at the BRIEF input; ``blur_delay`` and ``bin_delay`` make them meet.
 """
 
-from amaranth.hdl import Cat, Const, Module, Mux, Signal, signed, unsigned
+from amaranth.hdl import Cat, Module, Mux, Signal, signed
 from amaranth.lib import data, wiring
 from amaranth.lib.fifo import SyncFIFOBuffered
 from amaranth.lib.wiring import In, Out

@@ -220,7 +220,6 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
     busy, base = [False, False], 0
     events, out = _Fifo(_EVENT_DEPTH), _Fifo(_OUT_DEPTH)
     emit, ev, index, inflight, inflight_survive = "Idle", None, 0, False, False
-    footers_due = 0
 
     i, offering = 0, False
     inputs, outputs, stalls = [], [], []
