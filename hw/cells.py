@@ -116,7 +116,9 @@ class Cells(wiring.Component):
         # -- candidates ------------------------------------------------------------------------
         c_band = Signal(c.y_bits, name="c_band")
         c_bank = Signal(bank_bits, name="c_bank")
-        c_cell = Signal(range(cells_x), name="c_cell")
+        # At least one bit: with one cell per row (cell_size 0) a zero-width signal would be
+        # emitted as "wire [-1:0]", which Verilator's lint rejects (ASCRANGE).
+        c_cell = Signal(max(1, ceil_log2(cells_x)), name="c_cell")
         c_flags = Signal(cells_x, name="c_flags")
         admitted = Signal(name="admitted")
         adm_band = Signal(c.y_bits, name="adm_band")

@@ -37,32 +37,80 @@ import numpy as np
 from . import cells, fast, nms, video
 from .gaussian import blur
 
-__all__ = ["duty", "Timeline", "simulate", "pipeline_timing", "frame_period", "footer_latency"]
+__all__ = ["Duty", "Sequence", "duty", "pattern_from_dict", "pattern_dict", "Timeline",
+           "simulate", "pipeline_timing", "frame_period", "footer_latency", "first_difference"]
 
 _EVENT_DEPTH = 4
 _OUT_DEPTH = 8
 _DESC = 21
 
 
-def duty(fraction, seed):
-    """Return a seeded pattern ``cycle -> bool`` that is true for about ``fraction`` of cycles.
+class Duty:
+    """A seeded pattern ``cycle -> bool``, true for about ``fraction`` of cycles.
 
     ``fraction`` 1 is always true. The pattern is the same for every caller with the same
-    arguments (numpy's PCG64 drawing blocks of 2**16 uniform numbers).
+    arguments (numpy's PCG64, seeded with ``[seed, block]``, drawing blocks of 2**16 uniform
+    numbers), so a simulator process can rebuild it from :meth:`to_dict`.
     """
-    if not 0 < fraction <= 1:
-        raise ValueError(f"duty cycle must be in (0, 1], not {fraction!r}")
-    if fraction == 1:
-        return lambda cycle: True
-    blocks = {}
 
-    def pattern(cycle):
+    def __init__(self, fraction, seed=0):
+        if (isinstance(fraction, bool) or not isinstance(fraction, (int, float))
+                or not 0 < fraction <= 1):
+            raise ValueError(f"duty cycle must be in (0, 1], not {fraction!r}")
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, not {seed!r}")
+        self.fraction, self.seed = float(fraction), seed
+        self._blocks = {}
+
+    def __call__(self, cycle):
+        if self.fraction == 1:
+            return True
         b = cycle >> 16
-        if b not in blocks:
-            rng = np.random.Generator(np.random.PCG64([seed, b]))
-            blocks[b] = rng.random(1 << 16) < fraction
-        return bool(blocks[b][cycle & 0xFFFF])
-    return pattern
+        block = self._blocks.get(b)
+        if block is None:
+            rng = np.random.Generator(np.random.PCG64([self.seed, b]))
+            block = self._blocks[b] = (rng.random(1 << 16) < self.fraction).tolist()
+        return block[cycle & 0xFFFF]
+
+    def to_dict(self):
+        return {"duty": self.fraction, "seed": self.seed}
+
+
+class Sequence:
+    """An explicit pattern: ``bits[cycle]`` for the listed cycles, ``then`` afterwards."""
+
+    def __init__(self, bits, then=True):
+        self.bits = [bool(b) for b in bits]
+        self.then = bool(then)
+
+    def __call__(self, cycle):
+        return self.bits[cycle] if cycle < len(self.bits) else self.then
+
+    def to_dict(self):
+        return {"bits": "".join("1" if b else "0" for b in self.bits), "then": self.then}
+
+
+def duty(fraction, seed=0):
+    """Return a :class:`Duty` pattern (``cycle -> bool``)."""
+    return Duty(fraction, seed)
+
+
+def pattern_from_dict(spec):
+    """Rebuild a :class:`Duty` or :class:`Sequence` from its :meth:`to_dict`."""
+    if "bits" in spec:
+        return Sequence((c == "1" for c in spec["bits"]), spec.get("then", True))
+    return Duty(spec["duty"], spec.get("seed", 0))
+
+
+def pattern_dict(pattern):
+    """The :meth:`to_dict` of a pattern, or ``None`` for "always true"; other callables raise
+    ``TypeError`` (a simulator in another process cannot run them)."""
+    if pattern is None:
+        return None
+    if isinstance(pattern, (Duty, Sequence)):
+        return pattern.to_dict()
+    raise TypeError(f"a pattern for the RTL must be cycles.Duty or cycles.Sequence, "
+                    f"not {pattern!r}")
 
 
 def pipeline_timing(config):
@@ -95,6 +143,31 @@ class Timeline:
     stalls: list
     peaks: dict
     cycles: int
+
+    def to_dict(self):
+        return {"inputs": list(self.inputs), "outputs": [[c, bool(f)] for c, f in self.outputs],
+                "stalls": list(self.stalls), "peaks": dict(self.peaks), "cycles": self.cycles}
+
+    @classmethod
+    def from_dict(cls, d):
+        return cls(list(d["inputs"]), [(int(c), bool(f)) for c, f in d["outputs"]],
+                   list(d["stalls"]), dict(d["peaks"]), int(d["cycles"]))
+
+
+def first_difference(want, got):
+    """Describe the first difference between two :class:`Timeline` (``want`` the model's), or
+    return ``None`` when they are equal."""
+    for name in ("inputs", "outputs", "stalls"):
+        a, b = getattr(want, name), getattr(got, name)
+        if a != b:
+            k = next((k for k, (x, y) in enumerate(zip(a, b)) if x != y), min(len(a), len(b)))
+            return (f"{name} differ at entry {k} of {len(a)} (model) / {len(b)} (RTL): "
+                    f"model {a[k] if k < len(a) else 'none'}, RTL {b[k] if k < len(b) else 'none'}")
+    if want.peaks != got.peaks:
+        return f"peaks differ: model {want.peaks}, RTL {got.peaks}"
+    if want.cycles != got.cycles:
+        return f"cycles differ: model {want.cycles}, RTL {got.cycles}"
+    return None
 
 
 class _Fifo:

@@ -20,8 +20,6 @@ What the Verilator build of the full core gets from here, beyond :mod:`orbacc.si
 
 * the project's lint waivers (``sim/waivers.vlt``): Yosys's case statements without a default
   arm draw ``CASEINCOMPLETE``, which Verilator's default lint level makes fatal;
-* ``-Wno-ASCRANGE``: with ``cell_size=0`` the core declares ``wire [-1:0] c_cell;`` (a
-  zero-width Amaranth signal of ``hw/cells.py`` that nothing uses), also fatal by default;
 * ``--public-depth 1``: cocotb's runner marks every signal public (``--public-flat-rw``), which
   keeps all of the core's internal nets in the model and its VPI table; the testbench touches
   the top's ports only;
@@ -61,7 +59,7 @@ from pathlib import Path
 import numpy as np
 
 from orbacc.model import ConfigError, Features, OrbConfig
-from orbacc.model import cordic, records
+from orbacc.model import cordic, records, video
 
 from . import runner
 from .verilog import write_if_changed
@@ -228,11 +226,7 @@ def _locked(build_dir):
 
 
 def _verilator_build_args():
-    # ASCRANGE: with cell_size=0 the cell filter declares a zero-width signal, which Yosys
-    # writes as "wire [-1:0] c_cell;" (declared, never used); Verilator's default lint level
-    # makes that fatal. See the module documentation.
-    return [str(resources.files("orbacc.sim") / "waivers.vlt"), "-Wno-ASCRANGE",
-            "--public-depth", "1"]
+    return [str(resources.files("orbacc.sim") / "waivers.vlt"), "--public-depth", "1"]
 
 
 @contextlib.contextmanager
@@ -378,6 +372,62 @@ def run_frames(frames, config, sim="verilator", *, build_dir=None, names=None, t
                      test_seconds=run.test_seconds)
 
 
+def run_cycles(beats, config, sim="verilator", valid=None, ready=None, *, build_dir=None,
+               check=True):
+    """Drive a beat stream through the generated core with the source rule of
+    :mod:`orbacc.model.cycles` and return when things happened.
+
+    Parameters
+    ----------
+    beats : list of (pixel, tuser, tlast)
+        Any input stream (malformed frames included), e.g. ``video.beats_of(image)``.
+    config : OrbConfig
+    sim : str
+    valid, ready : orbacc.model.cycles.Duty or Sequence, optional
+        Input-valid and output-ready patterns; always true when omitted.
+    check : bool
+        Also assert, inside the simulation, that the timeline equals
+        :func:`orbacc.model.cycles.simulate` (failing with the first difference).
+
+    Returns
+    -------
+    orbacc.model.cycles.Timeline
+        With the run's measurements as the attribute ``simulation``.
+    """
+    from orbacc.model import cycles as cycle_model
+
+    _check_config(config)
+    if sim not in SIMULATORS:
+        raise ValueError(f"Simulator must be one of {', '.join(SIMULATORS)}, not {sim!r}")
+    rows = np.asarray(beats, dtype=np.int64).reshape(-1, 3)
+    if not len(rows):
+        raise ValueError("no beat to run")
+    footers = sum(f.complete for f in video.frames([tuple(b) for b in rows.tolist()], config))
+    if not footers:
+        raise ValueError("the stream holds no complete frame, so the core sends no footer")
+    args = {"config": config.to_dict(), "valid": cycle_model.pattern_dict(valid),
+            "ready": cycle_model.pattern_dict(ready), "footers": footers, "check": check}
+    build_dir = Path(build_dir) if build_dir is not None else core_build_dir(config, sim)
+    build_dir.mkdir(parents=True, exist_ok=True)
+    with _locked(build_dir):
+        source, _ = prepare_core(config, build_dir, sim)
+        args["beats"] = str(build_dir / "beats.npy")
+        np.save(args["beats"], rows)
+        out = build_dir / "timeline.json"
+        out.unlink(missing_ok=True)
+        args["timeline"] = str(out)
+        flags = _verilator_make_flags() if sim == "verilator" else contextlib.nullcontext()
+        with flags:
+            run = runner.run_cocotb(
+                sim, TOPLEVEL, [source], TEST_MODULE, build_dir, args=args,
+                build_args=_verilator_build_args() if sim == "verilator" else (),
+                testcase="test_core_cycles")
+        timeline = cycle_model.Timeline.from_dict(json.loads(out.read_text()))
+    timeline.simulation = {"simulator": sim, **run.metrics,
+                           "build_seconds": run.build_seconds, "run_seconds": run.test_seconds}
+    return timeline
+
+
 def simulator_baseline(config, sim="verilator", *, build_dir=None, cycles=20000):
     """Measure the simulator's speed on the core with no testbench work per cycle, one edge
     await per cycle, and one await, read and write per cycle (the cocotb test
@@ -454,22 +504,39 @@ def _first_error(text):
     return ""
 
 
+def _cli_call(sim, config, work):
+    """Run ``work(build_dir)`` for a CLI backend, turning a missing simulator or a failed
+    build into one :class:`~orbacc.sim.cli.UsageError` line."""
+    from .cli import UsageError
+
+    _check_config(config)
+    found, reason = simulator_available(sim)
+    if not found:
+        raise UsageError(f"backend {sim}: {reason}")
+    build_dir = core_build_dir(config, sim)
+    try:
+        return work(build_dir)
+    except runner.SimulatorBuildError as error:
+        detail = _first_error(str(error).split(":\n", 1)[-1])
+        raise UsageError(f"backend {sim}: the simulator could not build the core"
+                         f"{': ' + detail if detail else ''} (log: "
+                         f"{build_dir / 'build.log'})") from None
+    except runner.CocotbTestFailure as error:
+        raise UsageError(f"backend {sim}: the simulation failed: "
+                         f"{str(error).splitlines()[0] if str(error) else 'no detail'} "
+                         f"(build folder {build_dir})") from None
+
+
 def _cli_runner(sim):
     def run(image, config):
-        from .cli import UsageError
+        return _cli_call(sim, config, lambda build_dir: run_core(image, config, sim, build_dir))
+    return run
 
-        _check_config(config)
-        found, reason = simulator_available(sim)
-        if not found:
-            raise UsageError(f"backend {sim}: {reason}")
-        build_dir = core_build_dir(config, sim)
-        try:
-            return run_core(image, config, sim, build_dir)
-        except runner.SimulatorBuildError as error:
-            detail = _first_error(str(error).split(":\n", 1)[-1])
-            raise UsageError(f"backend {sim}: the simulator could not build the core"
-                             f"{': ' + detail if detail else ''} (log: "
-                             f"{build_dir / 'build.log'})") from None
+
+def _cli_cycles(sim):
+    def run(beats, config, valid, ready):
+        return _cli_call(sim, config, lambda build_dir: run_cycles(
+            beats, config, sim, valid, ready, build_dir=build_dir, check=False))
     return run
 
 
@@ -478,10 +545,12 @@ def _extras(features):
 
 
 def register():
-    """Register the backends ``verilator`` and ``icarus`` of ``orbacc detect``."""
+    """Register the backends ``verilator`` and ``icarus`` of ``orbacc detect`` and
+    ``orbacc cycles``."""
     from . import cli
 
     for sim, text in (
             ("verilator", "generated core in cocotb on Verilator"),
             ("icarus", "generated core in cocotb on Icarus Verilog (slow: small frames)")):
         cli.register_backend(sim, _cli_runner(sim), text, _extras)
+        cli.register_cycle_backend(sim, _cli_cycles(sim), text)

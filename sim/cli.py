@@ -191,7 +191,7 @@ def build_parser():
     for side in ("valid", "ready"):
         cyc.add_argument(f"--{side}-duty", type=_duty, default=1.0, metavar="D",
                          help=f"fraction of cycles with t{side} offered (0 < D <= 1; default 1)")
-        cyc.add_argument(f"--{side}-seed", type=int, default=0, metavar="S",
+        cyc.add_argument(f"--{side}-seed", type=_seed, default=0, metavar="S",
                          help=f"seed of the t{side} pattern (default 0)")
     cyc.add_argument("--frames", type=int, default=1, metavar="N",
                      help="stream the image N times back to back (default 1)")
@@ -234,6 +234,16 @@ def _duty(text):
         raise argparse.ArgumentTypeError(f"duty must be a number in (0, 1], not {text!r}") from None
     if not 0 < value <= 1:
         raise argparse.ArgumentTypeError(f"duty must be in (0, 1], not {text!r}")
+    return value
+
+
+def _seed(text):
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"seed must be a non-negative integer, not {text!r}")
     return value
 
 

@@ -56,7 +56,7 @@ from orbacc.model import OrbConfig, extract, records
 from orbacc.sim.runner import cocotb_args, write_metrics
 
 __all__ = ["CLOCK_NS", "Beat", "load_frame", "LeanDriver", "LeanMonitor", "AxiDriver",
-           "AxiMonitor", "CoreModel", "Scoreboard", "CoreTB"]
+           "AxiMonitor", "CoreModel", "Scoreboard", "CoreTB", "CycleDriver"]
 
 #: Clock period in ns (any value: the core has no timing of its own in simulation).
 CLOCK_NS = 10
@@ -631,6 +631,149 @@ async def test_core_frames(dut):
     if timed_out:
         raise AssertionError(f"the core stopped: {len(footers)} of {len(tb.frames)} footers and "
                              f"{len(tb.received)} beats after {budget} cycles")
+
+
+class CycleDriver(_Task):
+    """Drives both ports cycle by cycle with the source rule of :mod:`orbacc.model.cycles`, and
+    records when things happen, for a cycle-exact comparison with that model.
+
+    Cycle 0 is the first rising edge with ``rst`` low. At cycle n the source starts offering
+    its next beat when ``valid(n)`` and holds it (``tvalid`` high, payload stable) until it is
+    taken; ``m_axis__tready`` is ``ready(n)``. The input beats may be any stream, malformed
+    frames included. The values are written before edge n and the handshakes read in edge
+    n's callback, where both simulators still show what the core sampled.
+
+    Attributes
+    ----------
+    timeline : orbacc.model.cycles.Timeline
+        Filled in when :attr:`done` is set (``peaks`` read from the ``status`` port).
+    """
+
+    def __init__(self, dut, config, beats, valid, ready, footers, limit):
+        from orbacc.hw.top import status_layout
+
+        self._dut = dut
+        self._beats = beats
+        self._valid, self._ready = valid, ready
+        self._footers = footers
+        self._limit = limit
+        self._status = [(name, field.offset, field.width)
+                        for name, field in status_layout(config)]
+        self.done = Event()
+        self.stuck = False
+        self.timeline = None
+
+    async def _run(self):
+        dut = self._dut
+        s_data, s_user, s_last, s_valid, s_ready = (dut.s_axis__tdata, dut.s_axis__tuser,
+                                                    dut.s_axis__tlast, dut.s_axis__tvalid,
+                                                    dut.s_axis__tready)
+        m_valid, m_last, m_ready = dut.m_axis__tvalid, dut.m_axis__tlast, dut.m_axis__tready
+        beats, valid, ready = self._beats, self._valid, self._ready
+        n = len(beats)
+        edge = RisingEdge(dut.clk)
+        inputs, outputs, stalls = [], [], []
+        i, cycle, offering, footers = 0, 0, False, 0
+        shown = (None, None, None)      # payload on the port, written only when it changes
+        v_now, r_now = 0, 0
+        while footers < self._footers:
+            if cycle >= self._limit:
+                self.stuck = True
+                break
+            if not offering and i < n and valid(cycle):
+                offering = True
+                beat = beats[i]
+                if beat[0] != shown[0]:
+                    s_data.value = beat[0]
+                if beat[1] != shown[1]:
+                    s_user.value = beat[1]
+                if beat[2] != shown[2]:
+                    s_last.value = beat[2]
+                shown = beat
+            if int(offering) != v_now:
+                v_now = int(offering)
+                s_valid.value = v_now
+            r = int(ready(cycle))
+            if r != r_now:
+                r_now = r
+                m_ready.value = r
+            await edge
+            if offering:
+                if s_ready.value:
+                    inputs.append(cycle)
+                    i += 1
+                    offering = False
+                else:
+                    stalls.append(cycle)
+            if r and m_valid.value:
+                last = bool(m_last.value)
+                outputs.append((cycle, last))
+                footers += last
+            cycle += 1
+        await Timer(1, "ns")                # the registers after the last edge
+        word = int(dut.status.value)
+        peaks = {name.removeprefix("peak_"): (word >> lo) & ((1 << width) - 1)
+                 for name, lo, width in self._status}
+        from orbacc.model.cycles import Timeline
+        self.timeline = Timeline(inputs, outputs, stalls, peaks,
+                                 outputs[-1][0] + 1 if outputs else 0)
+        self.done.set()
+
+
+@cocotb.test()
+async def test_core_cycles(dut):
+    """Drive a beat stream with the cycle model's source rule and input/output patterns;
+    record the cycle of every accepted input beat, output beat and stall and the peak
+    occupancies, and (with ``check``) assert they equal :func:`orbacc.model.cycles.simulate`.
+
+    Arguments: ``config``, ``beats`` (``.npy`` of ``(pixel, tuser, tlast)`` rows),
+    ``valid``/``ready`` (:func:`orbacc.model.cycles.pattern_dict`, or null), ``footers``
+    (complete frames in the stream), ``timeline`` (JSON output), ``check``.
+    """
+    import json
+
+    from orbacc.model import cycles as cycle_model
+
+    args = cocotb_args()
+    config = OrbConfig.from_dict(args["config"])
+    beats = [tuple(int(v) for v in row) for row in np.load(args["beats"]).tolist()]
+    valid = cycle_model.pattern_from_dict(args["valid"]) if args.get("valid") else (lambda c: True)
+    ready = cycle_model.pattern_from_dict(args["ready"]) if args.get("ready") else (lambda c: True)
+    limit = 8 * len(beats) + 100 * (config.band_depth + config.width) + 10000
+    want = None
+    started = time.perf_counter()
+    if args.get("check", True):
+        want = cycle_model.simulate(beats, config, valid, ready)
+    model_seconds = time.perf_counter() - started
+
+    Clock(dut.clk, CLOCK_NS, unit="ns").start(start_high=False)
+    dut.s_axis__tvalid.value = 0
+    dut.s_axis__tuser.value = 0
+    dut.s_axis__tlast.value = 0
+    dut.s_axis__tdata.value = 0
+    dut.m_axis__tready.value = 0
+    dut.threshold_high.value = config.threshold_high
+    dut.threshold_low.value = config.threshold_low
+    dut.rst.value = 1
+    await ClockCycles(dut.clk, 2)
+    dut.rst.value = 0
+    driver = CycleDriver(dut, config, beats, valid, ready, int(args["footers"]), limit)
+    started = time.perf_counter()
+    driver.start()
+    await driver.done.wait()
+    seconds = time.perf_counter() - started
+    got = driver.timeline
+    Path(args["timeline"]).write_text(json.dumps(got.to_dict()))
+    write_metrics({"cycles": got.cycles, "seconds": seconds,
+                   "cycles_per_second": got.cycles / max(seconds, 1e-9),
+                   "model_seconds": model_seconds})
+    if driver.stuck:
+        raise AssertionError(f"the core stopped: {sum(f for _, f in got.outputs)} of "
+                             f"{args['footers']} footers after {limit} cycles")
+    if want is not None:
+        difference = cycle_model.first_difference(want, got)
+        if difference is not None:
+            raise AssertionError(f"RTL and cycle model differ: {difference}")
 
 
 @cocotb.test()

@@ -42,8 +42,12 @@ def test_manifest(generated):
     assert m["pipeline"]["footer_latency_cycles"] > m["pipeline"]["flush"]
 
 
-def test_verilog_lints_clean(generated):
+@pytest.mark.parametrize("extra", [[], ["cell_size=0"]], ids=["cells16", "cells0"])
+def test_verilog_lints_clean(generated, tmp_path, extra):
     exe, env = _verilator()
+    if extra:           # no cell filter: one-cell rows once left a zero-width signal
+        generated = tmp_path
+        assert main(["generate", "--set", *SMALL, *extra, "-o", str(generated)]) == 0
     waivers = resources.files("orbacc.sim") / "waivers.vlt"
     done = subprocess.run([exe, "--lint-only", "-Wall", str(waivers), f"{TOP_NAME}.v"],
                           cwd=generated, capture_output=True, text=True, env=env)

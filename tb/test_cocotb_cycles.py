@@ -1,0 +1,132 @@
+"""Cycle equality of the generated core with :mod:`orbacc.model.cycles`, in cocotb on Verilator
+and Icarus.
+
+The cocotb test ``test_core_cycles`` (``sim/cocotb_core.py``) drives the input with the model's
+source rule and the output's ``tready`` with the same seeded pattern, records the cycle of every
+accepted input beat, every output beat and every stall and reads the peak occupancies from the
+``status`` port; it fails, naming the first difference, unless all of them equal
+:func:`orbacc.model.cycles.simulate`. Here the timeline it wrote is compared once more, and
+``orbacc cycles`` must write the same file from the RTL as from the model.
+
+The runs reuse the builds of ``test_cocotb_top.py`` (``sim_build/top-<config>-<sim>``): only
+the Python test module differs, so nothing is rebuilt when those ran first.
+"""
+
+import json
+
+import cv2
+import pytest
+
+from orbacc.model import OrbConfig, cycles, video
+from orbacc.sim import backends
+from test_cocotb_top import BUILD_ROOT, CONFIGS, SIZES, make_frame
+
+
+def _require(sim):
+    found, reason = backends.simulator_available(sim)
+    if not found:
+        pytest.skip(reason)
+
+
+def _stream(config, names, seed=0):
+    return [b for k, n in enumerate(names) for b in video.beats_of(make_frame(n, config, seed + k))]
+
+
+def _compare(sim, config_name, beats, valid, ready):
+    config = OrbConfig(**{**SIZES[sim], **CONFIGS[config_name]})
+    want = cycles.simulate(beats, config, valid, ready)
+    got = backends.run_cycles(beats, config, sim, valid, ready,
+                              build_dir=BUILD_ROOT / f"top-{config_name}-{sim}")
+    assert cycles.first_difference(want, got) is None
+    assert (got.inputs, got.outputs, got.stalls, got.peaks) == \
+        (want.inputs, want.outputs, want.stalls, want.peaks)
+    return want
+
+
+#: (config, frames, valid duty, ready duty) on Verilator (160 x 120).
+VERILATOR_CASES = {
+    "free": ("defaults", ["camera", "astronaut"], 1.0, 1.0),
+    "valid-gaps": ("defaults", ["coffee", "lattice"], 0.6, 1.0),
+    "backpressure": ("defaults", ["lattice", "camera"], 1.0, 0.2),
+    # At 4 % ready a band of the lattice (the densest frame NMS allows) drains more slowly
+    # than the next band fills: the bank stall holds the input.
+    "both-bank-stall": ("defaults", ["lattice", "noise"], 0.7, 0.04),
+    "rows": ("cells0", ["noise", "astronaut"], 0.9, 0.05),
+}
+
+
+@pytest.mark.parametrize("case", list(VERILATOR_CASES))
+def test_verilator_cycles_equal_model(case):
+    _require("verilator")
+    config_name, names, vd, rd = VERILATOR_CASES[case]
+    config = OrbConfig(**{**SIZES["verilator"], **CONFIGS[config_name]})
+    want = _compare("verilator", config_name, _stream(config, names),
+                    cycles.duty(vd, 21), cycles.duty(rd, 22))
+    if case == "free":
+        assert not any(c for c in want.stalls if c < config.width * config.height)
+    if case == "both-bank-stall":
+        # Stalls beyond the flush cycles: the output's backpressure reached the input.
+        assert len(want.stalls) > 2 * (cycles.pipeline_timing(config)["flush"] + 1) + 1000
+
+
+def test_verilator_cycles_malformed_stream():
+    """Short line, stray beats, an early start of frame, then a good frame: the same cycles."""
+    _require("verilator")
+    config = OrbConfig(**SIZES["verilator"])
+    w = config.width
+    good = video.beats_of(make_frame("camera", config))
+    short = video.beats_of(make_frame("noise", config))
+    short = short[:30 * w + 5] + [(1, 0, 1)] + short[30 * w + 6:]
+    beats = good + short + [(3, 0, 0)] * 7 + good[:2000] + video.beats_of(make_frame("lattice",
+                                                                                     config))
+    want = _compare("verilator", "defaults", beats, cycles.duty(0.8, 3), cycles.duty(0.1, 4))
+    assert sum(f for _, f in want.outputs) == 4
+
+
+def test_verilator_explicit_sequences():
+    """Explicit tvalid/tready sequences (not seeded duty cycles)."""
+    _require("verilator")
+    config = OrbConfig(**SIZES["verilator"])
+    valid = cycles.Sequence([k % 3 != 2 for k in range(30000)])
+    ready = cycles.Sequence([k % 7 == 0 for k in range(40000)], then=True)
+    _compare("verilator", "defaults", _stream(config, ["lattice"]), valid, ready)
+
+
+def test_icarus_cycles_equal_model():
+    """Both gaps at once on the densest frame and a photograph (64 x 64: Icarus is slow)."""
+    _require("icarus")
+    config = OrbConfig(**SIZES["icarus"])
+    _compare("icarus", "defaults", _stream(config, ["lattice", "astronaut"]),
+             cycles.duty(0.7, 5), cycles.duty(0.3, 6))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", ["free", "backpressure"])
+def test_icarus_cycles_more(case):
+    _require("icarus")
+    config = OrbConfig(**SIZES["icarus"])
+    vd, rd = (1.0, 1.0) if case == "free" else (1.0, 0.1)
+    _compare("icarus", "defaults", _stream(config, ["camera", "noise"]),
+             cycles.duty(vd, 7), cycles.duty(rd, 8))
+
+
+def test_cli_cycles_rtl_writes_the_models_file(tmp_path, monkeypatch):
+    """``orbacc cycles --backend verilator`` and ``--backend model``: byte-identical JSON."""
+    from orbacc.sim import cli
+
+    _require("verilator")
+    config = OrbConfig(**SIZES["verilator"])
+    image = tmp_path / "lattice.png"
+    cv2.imwrite(str(image), make_frame("lattice", config))
+    monkeypatch.setattr(backends, "core_build_dir",
+                        lambda config, sim: BUILD_ROOT / f"top-defaults-{sim}")
+    args = [str(image), "--set", f"width={config.width}", f"height={config.height}",
+            "--valid-duty", "0.9", "--valid-seed", "4", "--ready-duty", "0.3", "--ready-seed",
+            "5", "--frames", "2"]
+    out = {}
+    for backend in ("verilator", "model"):
+        out[backend] = tmp_path / f"{backend}.json"
+        assert cli.main(["cycles", *args, "--backend", backend, "--json", str(out[backend])]) == 0
+    assert out["verilator"].read_bytes() == out["model"].read_bytes()
+    doc = json.loads(out["model"].read_text())
+    assert sum(o["footer"] for o in doc["outputs"]) == 2 and doc["totals"]["stall_cycles"] > 0
