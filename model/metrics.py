@@ -26,11 +26,12 @@ import numbers
 import cv2
 import numpy as np
 
-from . import cordic, moments, pipeline
+from . import brief, cordic, gaussian, moments, pipeline
 from . import reference as _reference
 from .pipeline import check_image
 
-__all__ = ["rotate", "hamming", "strongest", "rotation_error", "descriptor_comparison",
+__all__ = ["rotate", "hamming", "strongest", "rotation_error", "describe_at",
+           "descriptor_rotation_error", "descriptor_comparison",
            "descriptor_distance", "default_homographies", "repeatability", "reference_agreement"]
 
 #: Size and level given to every ``cv2.KeyPoint`` handed to ``cv2.ORB.compute`` (its patchSize;
@@ -321,6 +322,84 @@ def rotation_error(image, config, theta, *, keypoints=500, tolerance=3.0, extrac
     result.update(correct=c, error=1.0 - c / total, mean_distance=float(best.mean()),
                   repeated=int(near.sum()),
                   max_correct_distance=int(best[correct].max()) if c else 0)
+    return result
+
+
+def describe_at(image, config, x, y):
+    """Orientation and descriptor of given integer keypoints, as the accelerator computes them.
+
+    The stages after detection: ``moments`` on ``image``, ``cordic.to_bin`` and the rotation
+    table's pattern on the configured blur (``brief.describe_binned``); with
+    ``angle_bins=None`` (the floating-point reference) the continuous angle and the pattern
+    steered to it, on the reference's blur. Points must lie at least 18 px inside the frame.
+
+    Returns
+    -------
+    numpy.ndarray of uint8, shape (N, 32)
+    """
+    img = check_image(image, config)
+    x = np.asarray(x, np.int64)
+    y = np.asarray(y, np.int64)
+    r = 18                         # the disc of the moments and the pattern's reach
+    if len(x) and (x.min() < r or y.min() < r or x.max() >= config.width - r
+                   or y.max() >= config.height - r):
+        raise ValueError(f"keypoints must lie at least {r} px inside the frame")
+    if config.angle_bins is None:
+        blurred = _reference.blur(img, config)
+        return _reference.describe(blurred, y, x, _reference.angles(img, y, x))
+    blurred = gaussian.blur(img, config.gaussian)
+    m10, m01 = moments.moments(img, y, x)
+    bins = cordic.to_bin(m10, m01, config)
+    return brief.describe_binned(blurred, y, x, bins, config.angle_bins)
+
+
+def descriptor_rotation_error(image, config, theta, *, keypoints=500, extract=None):
+    """Matching error of the descriptors alone, keypoints carried over by the true rotation.
+
+    The reading of seed paper 002's Table III that isolates the descriptor generator (its
+    experiment evaluates "DG accuracy", the descriptor hardware, for each angle
+    discretisation): detection is taken out of the comparison.
+
+    1. ``rotated, A = rotate(image, theta)``; keypoints of the original with ``extract``.
+    2. The ``keypoints`` strongest (:func:`strongest`) of those whose rounded rotated position
+       ``q = round(A p)`` lies inside the rotated frame at ``config.border``.
+    3. Descriptors of the originals as extracted; descriptors of the rotated image at the
+       ``q`` (:func:`describe_at`: the same orientation and descriptor stages).
+    4. Each original is matched to the nearest-Hamming rotated descriptor (ties: lowest
+       index); correct when it is its own ``q`` (equivalently, for distinct ``q``, within
+       0.5 px of ``round(A p)``). ``error = 1 - correct / total`` (``nan`` if total is 0).
+
+    Returns
+    -------
+    dict
+        ``theta``, ``total``, ``correct``, ``error``, ``mean_distance`` (mean Hamming distance
+        between each original descriptor and its own rotated one).
+    """
+    theta = _finite_number("theta", theta, "a finite number of degrees")
+    n = _integer("keypoints", keypoints, 1, "a positive integer")
+    extract = _extractor(extract)
+    img = check_image(image, config)
+    rotated, a = rotate(img, theta)
+    fa = extract(img, config)
+    fwd = np.vstack([a, [0.0, 0.0, 1.0]])
+    u, v, _ = _project(fwd, fa.x, fa.y)
+    qx, qy = np.rint(u), np.rint(v)
+    keep = _inside(qx, qy, config.width, config.height, config.border)
+    ia = strongest(fa, n, among=keep)
+    total = len(ia)
+    result = {"theta": theta, "total": total, "correct": 0, "error": math.nan,
+              "mean_distance": math.nan}
+    if total == 0:
+        return result
+    da = np.asarray(fa.descriptors)[ia]
+    db = describe_at(rotated, config, qx[ia].astype(np.int64), qy[ia].astype(np.int64))
+    d = hamming(da, db)
+    j = np.argmin(d, axis=1)
+    # Same rounded position counts as the right one (two originals may round to one q).
+    same = (qx[ia][j] == qx[ia]) & (qy[ia][j] == qy[ia])
+    c = int(same.sum())
+    result.update(correct=c, error=1.0 - c / total,
+                  mean_distance=float(np.diagonal(d).mean()))
     return result
 
 

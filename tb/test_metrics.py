@@ -186,6 +186,32 @@ def test_rotation_error_quarter_turn(extract):
     assert r18["repeated"] == r18["total"] and r18["error"] > 0.0
 
 
+def test_describe_at_equals_the_pipelines_descriptors():
+    config = cfg()
+    f = pipeline.extract(photo(), config)
+    assert np.array_equal(metrics.describe_at(photo(), config, f.x, f.y), f.descriptors)
+    ref = float_reference(photo(), config)
+    fc = dataclasses.replace(config, gaussian="float", angle_bins=None)
+    assert np.array_equal(metrics.describe_at(photo(), fc, ref.x, ref.y), ref.descriptors)
+    with pytest.raises(ValueError, match="at least 18 px inside"):
+        metrics.describe_at(photo(), config, [5], [100])
+
+
+def test_descriptor_rotation_error_known_angles():
+    config = cfg(angle_bins=32)
+    for theta in (0, 90):
+        # 0: the same image; 90 on a square frame: pixels map exactly and the bin moves by 8,
+        # so every descriptor is the same bit for bit.
+        r = metrics.descriptor_rotation_error(photo(), config, theta)
+        assert r["total"] == min(500, len(pipeline.extract(photo(), config))) > 300
+        assert (r["correct"], r["error"], r["mean_distance"]) == (r["total"], 0.0, 0.0)
+    # 18 bins: 90 degrees is 4.5 bins, each descriptor is steered half a bin (10 deg) off.
+    r = metrics.descriptor_rotation_error(photo(), cfg(angle_bins=18), 90)
+    assert r["mean_distance"] > 10 and r["error"] > 0
+    with pytest.raises(ValueError, match="keypoints must be a positive integer"):
+        metrics.descriptor_rotation_error(photo(), config, 10, keypoints=0)
+
+
 # -- rotation_error with hand-built matches ------------------------------------------------------
 
 N = 128          # frame of the synthetic cases
