@@ -8,6 +8,11 @@ one simulator run; the cocotb module compares every record and footer with
 back-pressure cases reuse the ``defaults`` build (runs in one build folder take turns on a
 lock, so ``pytest -n 2`` is safe).
 
+Configurations: the default suite runs the defaults, no cell filter, and two builds that
+together hold every other option (FAST-12 + SAD score + q=10 blur; blur before FAST + 8 bins),
+plus 360 bins on Icarus; each option alone, and the Icarus backpressure run, are marked slow
+(``pytest -m slow``), to keep the default run inside its time budget.
+
 Frame sizes: Icarus runs the full core at about 100-340 cycles/s (a 64 x 64 frame takes 12-40
 s, two to three times more on a busy machine), so its cases use 64 x 64 frames (border 21,
 cells of 16) and one or two frames each;
@@ -55,7 +60,16 @@ CONFIGS = {
     "bins8": {"angle_bins": 8},
     "bins360": {"angle_bins": 360},
     "q10": {"gaussian": 10},
+    # Every option of the single-change configurations above, on two builds: the default suite
+    # runs these (each simulator build costs about a minute on Verilator), the single changes
+    # run with -m slow.
+    "fast12-sad-q10": {"fast_arc": 12, "score": "sad", "gaussian": 10},
+    "blur-bins8": {"blur_before_fast": True, "angle_bins": 8},
 }
+
+#: Configurations of the default suite; the others are marked slow.
+DEFAULT_CONFIGS = {"verilator": ["defaults", "cells0", "fast12-sad-q10", "blur-bins8"],
+                   "icarus": ["defaults", "cells0", "fast12-sad-q10", "blur-bins8", "bins360"]}
 
 #: Frames of each Icarus case (a 64 x 64 frame costs 20-40 s there), chosen for keypoints
 #: under that configuration (a blurred FAST finds none in the photograph crops or the
@@ -69,6 +83,8 @@ ICARUS_FRAMES = {
     "bins8": ["cells_mixed"],
     "bins360": ["noise"],
     "q10": ["saturated"],
+    "fast12-sad-q10": ["noise"],
+    "blur-bins8": ["noise"],
 }
 
 #: Frames of each Verilator case, in streaming order (back to back, no reset).
@@ -221,7 +237,8 @@ def test_core_vga_photograph(record_property):
 
 
 @pytest.mark.parametrize("sim, config_name", [
-    pytest.param(sim, name, id=f"{sim}-{name}")
+    pytest.param(sim, name, id=f"{sim}-{name}",
+                 marks=() if name in DEFAULT_CONFIGS[sim] else pytest.mark.slow)
     for sim in ("verilator", "icarus") for name in CONFIGS])
 def test_core_matches_model(sim, config_name, record_property):
     """Every record and footer of every frame, streamed back to back, equals the model's."""
@@ -242,7 +259,8 @@ BACKPRESSURE = {
 
 
 @pytest.mark.parametrize("sim, driver",
-                         [("verilator", "axi"), ("verilator", "lean"), ("icarus", "axi")],
+                         [("verilator", "axi"), ("verilator", "lean"),
+                          pytest.param("icarus", "axi", marks=pytest.mark.slow)],
                          ids=["verilator-backpressure-axi", "verilator-backpressure-lean",
                               "icarus-backpressure-axi"])
 def test_core_backpressure(sim, driver, record_property):
