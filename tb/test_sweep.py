@@ -1,0 +1,471 @@
+"""Tests of design-space sweeps (``orbacc.sim.sweep``).
+
+Most tests inject ``fake_evaluate``, a top-level (so picklable) per-point function whose results
+are simple formulas of the configuration (rotation error ``(theta / 45) / angle_bins``, ...),
+so every CSV cell has a known value. It leaves one file per call in ``$SWEEP_CALLS`` so that the
+calls are counted across worker processes. One test runs the real metrics end to end on a
+256 x 256 crop and compares the cells with direct calls of ``orbacc.model.metrics``.
+"""
+
+import argparse
+import csv
+import dataclasses
+import json
+import os
+import secrets
+
+import cv2
+import numpy as np
+import pytest
+
+from orbacc.model import ConfigError, OrbConfig
+from orbacc.sim import sweep
+from orbacc.sim.images import ImageError, load_image
+
+FIELDS = [f.name for f in dataclasses.fields(OrbConfig)]
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+SMALL = OrbConfig(width=128, height=96)         # the fake never looks at the pixels' content
+THETAS = (10.0, 45.0)
+
+
+# -- the injected per-point function ------------------------------------------------------------
+
+
+def fake_evaluate(config, images, thetas, synth):
+    """Known results from the configuration; raises for angle_bins=13; counts its calls."""
+    calls = os.environ.get("SWEEP_CALLS")
+    if calls:
+        with open(os.path.join(calls, f"{os.getpid()}-{secrets.token_hex(6)}"), "w") as f:
+            f.write(f"{config.angle_bins} {config.cell_size}\n")
+    if config.angle_bins == 13:
+        raise ValueError("boom at 13 bins\n(second line)")
+    if config.angle_bins == 14:
+        return {"rot_err_mean": np.zeros(2)}              # not a number: the point fails
+    assert all(img.shape == (config.height, config.width) and img.dtype == np.uint8
+               for img in images)
+    bins = config.angle_bins
+    out = {sweep.theta_column(t): (t / 45.0) / bins for t in thetas}
+    out["rot_err_mean"] = sum(out.values()) / len(thetas)
+    out["desc_dist"] = config.cell_size / 8
+    out["n_images"] = len(images)                    # an extra column: sorted after the metrics
+    if synth == "xilinx":
+        out.update(lut=1000 + 10 * bins, ff=500, carry=0, lutram=0, bram=bins // 8, dsp=0,
+                   synth_seconds=0.5)
+    return out
+
+
+def read_csv(path, drop=("seconds",)):
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    keep = [k for k, c in enumerate(rows[0]) if c not in drop]
+    return [[r[k] for k in keep] for r in rows]
+
+
+def cell(value):
+    return "" if value is None else str(value)
+
+
+@pytest.fixture
+def calls(tmp_path, monkeypatch):
+    d = tmp_path / "calls"
+    d.mkdir()
+    monkeypatch.setenv("SWEEP_CALLS", str(d))
+    return lambda: len(list(d.iterdir()))
+
+
+def fake_sweep(out, values=(8, 16, 32), *, log=None, **kw):
+    kw.setdefault("workers", 1)
+    return sweep.run_sweep(SMALL, [("angle_bins", list(values))], ["skimage:camera"], out,
+                           thetas=THETAS, progress=False, evaluate=fake_evaluate,
+                           log=(log if log is not None else (lambda line: None)), **kw)
+
+
+def assert_png(path):
+    data = path.read_bytes()
+    assert data[:8] == PNG_SIGNATURE, path
+    assert len(data) > 5000, (path, len(data))
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE)
+    assert img.shape[0] > 300 and img.shape[1] > 500 and img.std() > 5, path
+
+
+# -- parse_vary and points -----------------------------------------------------------------------
+
+
+def test_parse_vary_uses_the_set_rules():
+    vary = sweep.parse_vary(["angle_bins=8, 0x10 ,none", "gaussian=opencv,10",
+                             "blur_before_fast=true,off", "score=sad"])
+    assert vary == [("angle_bins", [8, 16, None]), ("gaussian", ["opencv", 10]),
+                    ("blur_before_fast", [True, False]), ("score", ["sad"])]
+    assert type(vary[2][1][0]) is bool
+
+
+@pytest.mark.parametrize("texts, fragments", [
+    (["foo=1,2"], ["--vary: unknown field 'foo'; fields are ",
+                   ", ".join(sorted(FIELDS))]),
+    (["angle_bins=8,1000"], ["--vary angle_bins=1000: ",
+                             "angle_bins must be an integer in 4..360 or None, not 1000"]),
+    (["angle_bins=8,abc"], ["angle_bins must be an integer, not 'abc'"]),
+    (["blur_before_fast=maybe"], ["blur_before_fast must be true or false, not 'maybe'"]),
+    (["angle_bins"], ["--vary needs NAME=V1,V2,..., not 'angle_bins'"]),
+    (["=8"], ["--vary needs NAME=V1,V2,..."]),
+    (["angle_bins=8,,16"], ["--vary angle_bins: empty value"]),
+    (["angle_bins=8,16,0x8"], ["--vary angle_bins: value '0x8' is given twice"]),
+    (["angle_bins=8", "angle_bins=16"], ["field 'angle_bins' is given twice"]),
+    (["threshold_high=5,40", "threshold_low=7"],
+     ["--vary threshold_high=5, threshold_low=7: ", "threshold_low must be an integer in 1..5, not 7"]),
+])
+def test_parse_vary_errors(texts, fragments):
+    with pytest.raises(ConfigError) as info:
+        sweep.parse_vary(texts)
+    message = str(info.value)
+    assert "\n" not in message
+    for fragment in fragments:
+        assert fragment in message, message
+    assert isinstance(info.value, ValueError)
+
+
+def test_parse_vary_validates_points_not_values_alone():
+    # threshold_low=30 is invalid against the default threshold_high=20, but every point here
+    # sets threshold_high to 40 or 50, so the sweep is valid.
+    assert sweep.parse_vary(["threshold_high=40,50", "threshold_low=30"]) == [
+        ("threshold_high", [40, 50]), ("threshold_low", [30])]
+    # Against a base, the product with the base's other fields is what is checked.
+    base = OrbConfig(width=128, height=96)
+    with pytest.raises(ConfigError, match=r"--vary cell_size=128: cell_size must be 0 or a power of two in 8\.\.96"):
+        sweep.parse_vary(["cell_size=32,128"], base=base)
+
+
+def test_points_product_order():
+    base = OrbConfig(threshold_high=30)
+    pts = sweep.points(base, [("angle_bins", [8, 16]), ("cell_size", [0, 16, 32])])
+    assert [(p.angle_bins, p.cell_size) for p in pts] == [
+        (8, 0), (8, 16), (8, 32), (16, 0), (16, 16), (16, 32)]
+    assert all(p == base.replace(angle_bins=p.angle_bins, cell_size=p.cell_size) for p in pts)
+    assert all(p.threshold_high == 30 for p in pts)
+    assert sweep.points(base, []) == [base]
+
+
+# -- pareto_front ------------------------------------------------------------------------------
+
+
+def test_pareto_front():
+    nan = float("nan")
+    rows = [
+        {"id": "G", "lut": 5, "rot_err_mean": 0.2},     # dominated by E
+        {"id": "A", "lut": 1, "rot_err_mean": 0.9},
+        {"id": "C", "lut": 2, "rot_err_mean": 0.6},     # dominated by B (same x)
+        {"id": "E", "lut": 3, "rot_err_mean": 0.2},
+        {"id": "B", "lut": 2, "rot_err_mean": 0.5},
+        {"id": "D", "lut": 3, "rot_err_mean": 0.5},     # dominated by B (same y) and E
+        {"id": "F", "lut": 3, "rot_err_mean": 0.2},     # tie with E: both on the front
+        {"id": "I", "lut": None, "rot_err_mean": 0.0},  # no cost: left out
+        {"id": "J", "lut": 9, "rot_err_mean": nan},     # no accuracy: left out
+        {"id": "L", "rot_err_mean": 0.0},               # no column: left out
+        {"id": "H", "lut": 4, "rot_err_mean": 0.1},
+        {"id": "K", "lut": 6, "rot_err_mean": 0.1},     # dominated by H (same y)
+    ]
+    assert [r["id"] for r in sweep.pareto_front(rows)] == ["A", "B", "E", "F", "H"]
+    assert [r["id"] for r in sweep.pareto_front(rows[::-1])] == ["A", "B", "F", "E", "H"]
+    assert [r["id"] for r in sweep.pareto_front(rows, x="rot_err_mean", y="lut")] == ["H", "E", "F", "B", "A"]
+    assert sweep.pareto_front([]) == []
+    assert sweep.pareto_front([{"lut": 7, "rot_err_mean": 0.3}]) == [{"lut": 7, "rot_err_mean": 0.3}]
+
+
+# -- image fitting --------------------------------------------------------------------------
+
+
+def test_fit_image_centre_crop():
+    img = np.full((100, 200), 200, np.uint8)
+    img[:, 50:150] = 7                                   # the centred square
+    assert (sweep.fit_image(img, 100, 100) == 7).all()
+    assert sweep.fit_image(img, 64, 64).shape == (64, 64) and (sweep.fit_image(img, 64, 64) == 7).all()
+    tall = np.full((640, 640), 255, np.uint8)
+    tall[80:560] = 3                                     # 4:3 window of a square
+    out = sweep.fit_image(tall, 640, 480)
+    assert out.shape == (480, 640) and (out == 3).all()
+    small = tall[80:560:4, ::4].copy()                   # 160 x 120: enlarged, still constant
+    out = sweep.fit_image(small, 640, 480)
+    assert out.shape == (480, 640) and (out == 3).all()
+    assert (sweep.fit_image(img, 200, 100) == img).all()
+
+
+# -- run_sweep with the fake -------------------------------------------------------------------
+
+
+def expected_header(extra_first="angle_bins", synth=False):
+    fields = [extra_first] + [f for f in FIELDS if f != extra_first]
+    header = fields + ["rot_err_10", "rot_err_45", "rot_err_mean", "desc_dist", "n_images"]
+    if synth:
+        header += ["lut", "ff", "carry", "lutram", "bram", "dsp", "synth_seconds"]
+    return header + ["seconds", "error"]
+
+
+def expected_csv(bins_list, synth=False):
+    """The CSV cells of the fake's sweep over angle_bins, without the seconds column."""
+    rows = [[c for c in expected_header(synth=synth) if c != "seconds"]]
+    for bins in bins_list:
+        config = SMALL.replace(angle_bins=bins)
+        values = {k: v for k, v in config.to_dict().items()}
+        row = [cell(values["angle_bins"])] + [
+            ("false" if v is False else "true" if v is True else cell(v))
+            for k, v in values.items() if k != "angle_bins"]
+        r10, r45 = (10 / 45) / bins, (45 / 45) / bins
+        row += [repr(r10), repr(r45), repr((r10 + r45) / 2), repr(32 / 8), "1"]
+        if synth:
+            row += [str(1000 + 10 * bins), "500", "0", "0", str(bins // 8), "0", "0.5"]
+        rows.append(row + [""])
+    return rows
+
+
+def test_run_sweep_csv_json_plots_and_resume(tmp_path, calls):
+    out = tmp_path / "out"
+    lines = []
+    rows = fake_sweep(out, log=lines.append)
+    assert calls() == 3
+    assert read_csv(out / "sweep.csv") == expected_csv([8, 16, 32])
+    assert rows.columns == expected_header()
+    assert [r["angle_bins"] for r in rows] == [8, 16, 32] and rows.failed == [] and rows.cached == 0
+    assert all(isinstance(r["seconds"], float) and r["seconds"] >= 0 for r in rows)
+
+    doc = json.loads((out / "sweep.json").read_text())
+    assert doc["columns"] == expected_header()
+    assert doc["rows"][0]["rot_err_45"] == 1 / 8 and doc["rows"][0]["cordic_iterations"] is None
+    assert doc["parameters"]["vary"] == [["angle_bins", [8, 16, 32]]]
+    assert doc["parameters"]["thetas"] == [10.0, 45.0]
+    assert doc["parameters"]["images"] == ["skimage:camera"]
+    assert doc["parameters"]["base"] == SMALL.to_dict() and doc["failed"] == []
+
+    assert_png(out / "error_vs_bins.png")
+    assert not (out / "resources_vs_bins.png").exists() and not (out / "pareto.png").exists()
+    assert any("pareto.png skipped" in line for line in lines), lines
+    assert sorted(p.name for p in rows.outputs) == ["error_vs_bins.png", "sweep.csv", "sweep.json"]
+    assert len(list((out / "points").glob("*.json"))) == 3
+
+    first = (out / "sweep.csv").read_text()
+    rows2 = fake_sweep(out)                                  # resume: nothing to evaluate
+    assert calls() == 3 and rows2.cached == 3
+    assert (out / "sweep.csv").read_text() == first              # seconds come from the cache too
+
+    rows3 = fake_sweep(out, values=(8, 16, 32, 64))          # extend: only the new point
+    assert calls() == 4 and rows3.cached == 3
+    assert read_csv(out / "sweep.csv") == expected_csv([8, 16, 32, 64])
+
+    # A corrupt cached point is evaluated again; other θ are other points.
+    victim = sorted((out / "points").glob("*.json"))[0]
+    victim.write_text("{not json")
+    fake_sweep(out, values=(8, 16, 32, 64))
+    assert calls() == 5
+    sweep.run_sweep(SMALL, [("angle_bins", [8])], ["skimage:camera"], out, thetas=(10.0,),
+                    progress=False, evaluate=fake_evaluate, workers=1, log=lambda line: None)
+    assert calls() == 6
+
+
+def test_changed_code_is_evaluated_again(tmp_path, calls, monkeypatch):
+    fake_sweep(tmp_path / "out", values=(8, 16))
+    fake_sweep(tmp_path / "out", values=(8, 16))
+    assert calls() == 2
+    monkeypatch.setattr(sweep, "_code_stamp", lambda synth: "another model")
+    fake_sweep(tmp_path / "out", values=(8, 16))
+    assert calls() == 4
+
+
+def test_failing_point_is_reported_and_the_rest_written(tmp_path, calls):
+    out = tmp_path / "out"
+    lines = []
+    rows = fake_sweep(out, values=(8, 13, 16), log=lines.append)
+    assert calls() == 3
+    report = [line for line in lines if "failed: ValueError" in line]
+    assert report == ["orbacc sweep: point 2/3 (angle_bins=13) failed: "
+                      "ValueError: boom at 13 bins (second line)"], lines
+    assert lines[-1] == "orbacc sweep: 1 of 3 points failed: angle_bins=13"
+    assert [r["angle_bins"] for r in rows.failed] == [13]
+    table = read_csv(out / "sweep.csv")
+    good = expected_csv([8, 16])
+    assert table[0] == good[0] and table[1] == good[1] and table[3] == good[2]
+    assert dict(zip(*read_csv(out / "sweep.csv", drop=())[::2]))["seconds"] == ""
+    bad = dict(zip(table[0], table[2]))
+    assert bad["angle_bins"] == "13" and bad["rot_err_10"] == "" and bad["n_images"] == ""
+    assert bad["error"] == "ValueError: boom at 13 bins (second line)"
+    assert json.loads((out / "sweep.json").read_text())["failed"][0]["angle_bins"] == 13
+    # The failed point is not cached: a rerun tries it again, and only it.
+    fake_sweep(out, values=(8, 13, 16))
+    assert calls() == 4
+
+
+def test_result_that_is_not_numbers_fails_its_point(tmp_path, calls):
+    lines = []
+    rows = fake_sweep(tmp_path / "out", values=(8, 14), log=lines.append)
+    assert [r["angle_bins"] for r in rows.failed] == [14]
+    assert rows.failed[0]["error"].startswith("TypeError: value array([0., 0.])")
+    assert "point 2/2 (angle_bins=14) failed: TypeError" in lines[0]
+    assert len(list((tmp_path / "out" / "points").iterdir())) == 1
+
+
+def test_synth_plots(tmp_path, calls):
+    out = tmp_path / "out"
+    rows = fake_sweep(out, values=(8, 16, 32, 64), synth="xilinx")
+    assert read_csv(out / "sweep.csv") == expected_csv([8, 16, 32, 64], synth=True)
+    for name in ("error_vs_bins.png", "resources_vs_bins.png", "pareto.png"):
+        assert_png(out / name)
+    # Every point is on the front: more bins cost more LUTs and err less.
+    assert [r["angle_bins"] for r in sweep.pareto_front(rows)] == [8, 16, 32, 64]
+
+
+def test_parallel_processes_give_the_same_csv(tmp_path, calls):
+    fake_sweep(tmp_path / "one", values=(8, 16, 32, 64), workers=1)
+    fake_sweep(tmp_path / "two", values=(8, 16, 32, 64, 13), workers=2)
+    assert calls() == 9
+    two = read_csv(tmp_path / "two" / "sweep.csv")
+    assert two[:5] == read_csv(tmp_path / "one" / "sweep.csv")
+    assert dict(zip(two[0], two[5]))["error"].startswith("ValueError: boom at 13 bins")
+
+
+def test_not_picklable_function_is_refused_before_work(tmp_path):
+    with pytest.raises(ConfigError, match="picklable top-level function"):
+        sweep.run_sweep(SMALL, [("angle_bins", [8, 16])], ["skimage:camera"], tmp_path,
+                        evaluate=lambda *a: {}, workers=2, progress=False)
+
+
+def test_dask_local_cluster_gives_the_same_rows(tmp_path, calls):
+    distributed = pytest.importorskip("distributed")
+    fake_sweep(tmp_path / "inline", values=(8, 16, 32, 13), workers=1)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster:
+        rows = fake_sweep(tmp_path / "dask", values=(8, 16, 32, 13),
+                          dask_address=cluster.scheduler_address, workers=None)
+    assert calls() == 8
+    assert read_csv(tmp_path / "dask" / "sweep.csv") == read_csv(tmp_path / "inline" / "sweep.csv")
+    assert [r["angle_bins"] for r in rows.failed] == [13]
+
+
+def test_bad_input_fails_before_work(tmp_path, calls):
+    out = tmp_path / "out"
+    with pytest.raises(ImageError, match="no_such.png"):
+        sweep.run_sweep(
+            SMALL, [("angle_bins", [8])], [str(tmp_path / "no_such.png")], out,
+            evaluate=fake_evaluate, workers=1, progress=False)
+    for kw, match in [({"thetas": ()}, "at least one"), ({"thetas": (10, 10.0)}, "given twice"),
+                      ({"thetas": (float("inf"),)}, "finite"), ({"synth": "asic"}, "xilinx"),
+                      ({"workers": 0}, "positive integer")]:
+        args = {"thetas": THETAS, **kw}
+        with pytest.raises(ConfigError, match=match):
+            sweep.run_sweep(SMALL, [("angle_bins", [8])], ["skimage:camera"], out,
+                            evaluate=fake_evaluate, progress=False, **args)
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(ConfigError, match="not a directory"):
+        fake_sweep(blocker / "sub")
+    assert calls() == 0 and not out.exists()
+
+
+# -- CLI glue -------------------------------------------------------------------------------
+
+
+def parser():
+    p = argparse.ArgumentParser(prog="orbacc sweep", exit_on_error=False)
+    return sweep.add_arguments(p)
+
+
+def test_arguments():
+    args = parser().parse_args(["--vary", "angle_bins=8,16", "--vary", "cell_size=0,32",
+                                "-o", "d"])
+    assert args.vary == ["angle_bins=8,16", "cell_size=0,32"]
+    assert args.images == list(sweep.DEFAULT_IMAGES) == ["skimage:astronaut", "skimage:camera"]
+    assert args.thetas == list(sweep.DEFAULT_THETAS) == [5, 10, 20, 30, 45]
+    assert (args.synth, args.workers, args.dask, args.no_progress) == (None, None, None, False)
+    args = parser().parse_args(["--vary", "angle_bins=8", "--out", "d", "--images", "a.png",
+                                "skimage:coins", "--thetas", "7", "22.5", "--synth", "ecp5",
+                                "--workers", "3", "--no-progress"])
+    assert (args.images, args.thetas, args.synth, args.workers, args.no_progress) == (
+        ["a.png", "skimage:coins"], [7.0, 22.5], "ecp5", 3, True)
+    for argv in (["-o", "d"], ["--vary", "angle_bins=8"], ["--vary", "a=1", "-o", "d", "--workers", "0"],
+                 ["--vary", "a=1", "-o", "d", "--synth", "asic"]):
+        with pytest.raises((SystemExit, argparse.ArgumentError)):
+            parser().parse_args(argv)
+    assert sweep.SYNTH_TARGETS == ("xilinx", "ecp5")
+
+
+def test_run_end_to_end_with_the_real_metrics(tmp_path, capsys):
+    """The default evaluate on camera cropped to 256 x 256, one θ, two bin counts."""
+    from orbacc.model import metrics
+
+    out = tmp_path / "out"
+    base = OrbConfig(width=256, height=256)
+    args = parser().parse_args(["--vary", "angle_bins=8,32", "--images", "skimage:camera",
+                                "--thetas", "20", "--workers", "1", "-o", str(out),
+                                "--no-progress"])
+    assert sweep.run(args, base) == 0
+    stdout = capsys.readouterr().out.splitlines()
+    assert stdout[0].split() == ["angle_bins", "rot_err_mean", "desc_dist", "status"]
+    assert [line.split()[0] for line in stdout[1:3]] == ["8", "32"]
+    assert all(line.split()[-1] == "ok" for line in stdout[1:3])
+    assert "2 points (0 cached, 0 failed)" in stdout[3] and str(out / "sweep.csv") in stdout[3]
+
+    with open(out / "sweep.csv", newline="") as f:
+        table = list(csv.DictReader(f))
+    image = sweep.fit_image(load_image("skimage:camera")[0], 256, 256)
+    for row, bins in zip(table, (8, 32)):
+        config = base.replace(angle_bins=bins)
+        assert row["rot_err_20"] == repr(metrics.rotation_error(image, config, 20.0)["error"])
+        assert row["rot_err_mean"] == row["rot_err_20"]
+        assert row["desc_dist"] == repr(metrics.descriptor_distance(image, config))
+        assert row["repeatability"] == repr(metrics.repeatability(image, config))
+        agreement = metrics.reference_agreement(image, config)
+        for key in sweep.REFERENCE_KEYS:
+            assert row[f"ref_{key}"] == repr(agreement[key]), key
+        assert float(row["keypoints"]) == agreement["model"]
+        assert row["error"] == ""
+    # 45-degree bins against a 20-degree turn: most descriptors are steered the wrong way.
+    assert float(table[0]["rot_err_20"]) > float(table[1]["rot_err_20"]) + 0.2
+    assert_png(out / "error_vs_bins.png")
+
+
+def test_evaluate_point_takes_the_resources_of_the_synthesis_report(monkeypatch):
+    """With synth, the report's counts become columns (its seconds as synth_seconds)."""
+    synth = pytest.importorskip("orbacc.sim.synth")
+    seen = []
+
+    def fake_synthesize(config, target, **kw):
+        seen.append((config, target))
+        return {"target": target, "lut4": 1000, "ff": 20, "ebr": 3, "lutram": 0, "dsp": 0,
+                "fmax_mhz": 87.345, "memory_bits": 4096, "bram_bits": 2048, "cached": False,
+                "seconds": 61.2, "cells": {"LUT4": 1000}, "memories": []}
+
+    monkeypatch.setattr(synth, "synthesize", fake_synthesize)
+    config = OrbConfig(width=128, height=128)
+    image = sweep.fit_image(load_image("skimage:camera")[0], 128, 128)
+    result = sweep.evaluate_point(config, [image], (20.0,), "ecp5")
+    assert seen == [(config, "ecp5")]
+    assert {k: result[k] for k in sweep.RESOURCE_COLUMNS["ecp5"]} == {
+        "lut4": 1000, "ff": 20, "ebr": 3, "lutram": 0, "dsp": 0, "fmax_mhz": 87.345,
+        "memory_bits": 4096, "bram_bits": 2048, "synth_seconds": 61.2}
+    assert set(result) == set(sweep.metric_columns((20.0,))) | set(sweep.RESOURCE_COLUMNS["ecp5"])
+    assert synth.TARGETS == sweep.SYNTH_TARGETS
+
+
+def test_run_signals_a_failed_point(tmp_path, capsys):
+    """gaussian=float is a valid configuration the bit-exact metrics refuse: that point fails."""
+    out = tmp_path / "out"
+    args = parser().parse_args(["--vary", "gaussian=opencv,float", "--images", "skimage:camera",
+                                "--thetas", "20", "--workers", "1", "-o", str(out),
+                                "--no-progress"])
+    assert sweep.run(args, OrbConfig(width=256, height=256)) == 1
+    captured = capsys.readouterr()
+    lines = captured.out.splitlines()
+    assert lines[1].split()[0] == "opencv" and lines[1].split()[-1] == "ok"
+    assert lines[2].split()[0] == "float" and lines[2].split()[-1] == "FAILED"
+    assert "1 failed" in lines[3]
+    assert "point 2/2 (gaussian=float) failed: ConfigError: " in captured.err
+    table = read_csv(out / "sweep.csv")
+    assert len(table) == 3 and dict(zip(table[0], table[2]))["error"].startswith("ConfigError")
+
+
+def test_run_bad_vary_is_a_config_error(tmp_path):
+    args = parser().parse_args(["--vary", "angle_bins=8,1000", "-o", str(tmp_path / "o")])
+    with pytest.raises(ConfigError, match="angle_bins must be an integer in 4..360 or None, not 1000"):
+        sweep.run(args, OrbConfig())
+    args = parser().parse_args(["--vary", "angle_bins=8", "-o", str(tmp_path / "o"),
+                                "--dask", "tcp://127.0.0.1:1", "--workers", "2"])
+    with pytest.raises(ConfigError, match="exclude each other"):
+        sweep.run(args, OrbConfig())
+    assert not (tmp_path / "o").exists()
