@@ -1,0 +1,41 @@
+"""``orbacc sweep`` and ``orbacc synth`` through the command line: results and one-line errors."""
+
+import csv
+
+import pytest
+
+from orbacc.sim.cli import main
+
+SMALL = ["--set", "width=160", "height=120", "border=21", "cell_size=16"]
+
+
+def test_sweep_command_writes_rows_and_plot(tmp_path, capsys):
+    out = tmp_path / "sw"
+    assert main(["sweep", "--vary", "angle_bins=8,64", "--images", "skimage:camera",
+                 "--thetas", "10", "--workers", "1", "--no-progress", *SMALL, "-o", str(out)]) == 0
+    with (out / "sweep.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [r["angle_bins"] for r in rows] == ["8", "64"]
+    assert all(r["width"] == "160" and r["cell_size"] == "16" for r in rows)
+    # 8 bins steer each descriptor up to 22.5 degrees off: more wrong matches than 64 bins.
+    assert float(rows[0]["dg_err_10"]) > float(rows[1]["dg_err_10"])
+    assert (out / "error_vs_bins.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    table = capsys.readouterr().out
+    assert "angle_bins" in table and "2 points (0 cached, 0 failed)" in table
+    # Resumed: nothing is evaluated again.
+    assert main(["sweep", "--vary", "angle_bins=8,64", "--images", "skimage:camera",
+                 "--thetas", "10", "--workers", "1", "--no-progress", *SMALL, "-o", str(out)]) == 0
+    assert "2 points (2 cached, 0 failed)" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("command, message", [
+    (["sweep", "--vary", "foo=1,2", "-o", "OUT"], "unknown field 'foo'"),
+    (["sweep", "--vary", "angle_bins=8,1000", "-o", "OUT"], "angle_bins must be"),
+    (["sweep", "--vary", "angle_bins=8", "--images", "skimage:nope", "-o", "OUT"], "nope"),
+    (["synth", "--target", "ecp5", "--set", "gaussian=float"], "floating-point reference"),
+])
+def test_bad_input_is_one_line(tmp_path, capsys, command, message):
+    command = [str(tmp_path / "o") if c == "OUT" else c for c in command]
+    assert main(command) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("orbacc") and message in err[0], err
