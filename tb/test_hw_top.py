@@ -10,7 +10,7 @@ import skimage.data
 from amaranth.sim import Simulator
 
 from orbacc.hw.top import OrbTop
-from orbacc.model import OrbConfig, extract, records
+from orbacc.model import OrbConfig, extract, records, video
 
 W = H = 64
 BASE = dict(width=W, height=H, border=21, cell_size=16, angle_bins=8)
@@ -27,42 +27,65 @@ def _frames():
 FRAMES = _frames()
 
 
-def run_frames(config, frames, ready=lambda cycle: True):
-    """Stream frames back to back through the core; return the output beats of each frame."""
+async def drive(ctx, dut, beats, footers, valid=lambda c: True, ready=lambda c: True,
+                before=None):
+    """Offer ``beats`` (pixel, tuser, tlast) and collect the output until ``footers`` footers
+    have left; return the output beats ``(tdata, tlast)`` of each frame.
+
+    ``before(ctx, i)``, if given, runs before each cycle with the index of the beat on offer
+    (the place to write run-time inputs such as the thresholds).
+    """
+    out, frame = [], []
+    i, cycle = 0, 0
+    while len(out) < footers:
+        if before is not None:
+            before(ctx, i)
+        offer = i < len(beats) and valid(cycle)
+        if offer:
+            p, u, last = beats[i]
+            ctx.set(dut.s_axis.tdata, p)
+            ctx.set(dut.s_axis.tuser, u)
+            ctx.set(dut.s_axis.tlast, last)
+        ctx.set(dut.s_axis.tvalid, int(offer))
+        rdy = int(ready(cycle))
+        ctx.set(dut.m_axis.tready, rdy)
+        await ctx.delay(1e-9)
+        accepted = offer and ctx.get(dut.s_axis.tready)
+        if rdy and ctx.get(dut.m_axis.tvalid):
+            frame.append((ctx.get(dut.m_axis.tdata), ctx.get(dut.m_axis.tlast)))
+            if frame[-1][1]:
+                out.append(frame)
+                frame = []
+        await ctx.tick()
+        cycle += 1
+        i += accepted
+        assert cycle < 4 * len(beats) + 40000, "the core stopped"
+    return out
+
+
+def simulate(top, bench):
+    sim = Simulator(top)
+    sim.add_clock(1e-8)
+    sim.add_testbench(bench)
+    sim.run()
+
+
+def run_stream(config, beats, footers, valid=lambda cycle: True, ready=lambda cycle: True):
+    """Drive raw beats through a fresh core; return the output beats of each frame."""
     dut = OrbTop(config)
     out = []
 
     async def bench(ctx):
-        for img in frames:
-            pixels = img.ravel()
-            i, beats, cycle = 0, [], 0
-            while True:
-                if i < len(pixels):
-                    ctx.set(dut.s_axis.tvalid, 1)
-                    ctx.set(dut.s_axis.tdata, int(pixels[i]))
-                    ctx.set(dut.s_axis.tuser, int(i == 0))
-                    ctx.set(dut.s_axis.tlast, int(i % W == W - 1))
-                else:
-                    ctx.set(dut.s_axis.tvalid, 0)
-                rdy = int(ready(cycle))
-                ctx.set(dut.m_axis.tready, rdy)
-                await ctx.delay(1e-9)
-                accepted = ctx.get(dut.s_axis.tready) and i < len(pixels)
-                if rdy and ctx.get(dut.m_axis.tvalid):
-                    beats.append((ctx.get(dut.m_axis.tdata), ctx.get(dut.m_axis.tlast)))
-                await ctx.tick()
-                cycle += 1
-                i += accepted
-                if beats and beats[-1][1]:
-                    break
-                assert cycle < 4 * len(pixels) + 20000, "the core stopped"
-            out.append(beats)
+        out.extend(await drive(ctx, dut, beats, footers, valid, ready))
 
-    sim = Simulator(dut)
-    sim.add_clock(1e-8)
-    sim.add_testbench(bench)
-    sim.run()
+    simulate(dut, bench)
     return out
+
+
+def run_frames(config, frames, ready=lambda cycle: True):
+    """Stream frames back to back through the core; return the output beats of each frame."""
+    beats = [b for img in frames for b in video.beats_of(img)]
+    return run_stream(config, beats, len(frames), ready=ready)
 
 
 def check(config, names, **kwargs):
@@ -91,43 +114,7 @@ def test_top_output_backpressure():
     check(OrbConfig(**BASE), ["noise"], ready=lambda c: bool(pattern[c % len(pattern)]))
 
 
-def run_stream(config, beats, footers, valid=lambda cycle: True):
-    """Drive raw beats (pixel, tuser, tlast); return the output beats split after each footer."""
-    dut = OrbTop(config)
-    out = [[]]
-
-    async def bench(ctx):
-        ctx.set(dut.m_axis.tready, 1)
-        i, cycle = 0, 0
-        while len(out) <= footers:
-            offer = i < len(beats) and valid(cycle)
-            if offer:
-                p, u, last = beats[i]
-                ctx.set(dut.s_axis.tdata, p)
-                ctx.set(dut.s_axis.tuser, u)
-                ctx.set(dut.s_axis.tlast, last)
-            ctx.set(dut.s_axis.tvalid, int(offer))
-            await ctx.delay(1e-9)
-            accepted = offer and ctx.get(dut.s_axis.tready)
-            if ctx.get(dut.m_axis.tvalid):
-                out[-1].append((ctx.get(dut.m_axis.tdata), ctx.get(dut.m_axis.tlast)))
-                if out[-1][-1][1]:
-                    out.append([])
-            await ctx.tick()
-            cycle += 1
-            i += accepted
-            assert cycle < 4 * len(beats) + 40000, "the core stopped"
-
-    sim = Simulator(dut)
-    sim.add_clock(1e-8)
-    sim.add_testbench(bench)
-    sim.run()
-    return out[:footers]
-
-
 def test_malformed_frames_are_flagged_and_the_next_is_exact():
-    from orbacc.model import video
-
     config = OrbConfig(**BASE)
     cam, ast, noise = FRAMES["camera"], FRAMES["astronaut"], FRAMES["noise"]
     good = video.beats_of
@@ -155,35 +142,20 @@ def test_thresholds_change_at_the_next_start_of_frame():
     frames = [FRAMES["camera"], FRAMES["camera"], FRAMES["astronaut"]]
     # (high, low) written in the middle of frame k, taking effect from frame k + 1.
     writes = [(40, 15), (10, 3), (10, 3)]
+    beats = [b for img in frames for b in video.beats_of(img)]
+    n = W * H
     out = []
 
-    async def bench(ctx):
-        ctx.set(dut.m_axis.tready, 1)
-        for k, img in enumerate(frames):
-            pixels, i, beats = img.ravel(), 0, []
-            while not (beats and beats[-1][1]):
-                if i == len(pixels) // 2:
-                    ctx.set(dut.threshold_high, writes[k][0])
-                    ctx.set(dut.threshold_low, writes[k][1])
-                if i < len(pixels):
-                    ctx.set(dut.s_axis.tvalid, 1)
-                    ctx.set(dut.s_axis.tdata, int(pixels[i]))
-                    ctx.set(dut.s_axis.tuser, int(i == 0))
-                    ctx.set(dut.s_axis.tlast, int(i % W == W - 1))
-                else:
-                    ctx.set(dut.s_axis.tvalid, 0)
-                await ctx.delay(1e-9)
-                accepted = ctx.get(dut.s_axis.tready) and i < len(pixels)
-                if ctx.get(dut.m_axis.tvalid):
-                    beats.append((ctx.get(dut.m_axis.tdata), ctx.get(dut.m_axis.tlast)))
-                await ctx.tick()
-                i += accepted
-            out.append(beats)
+    def before(ctx, i):
+        k, pos = divmod(i, n)
+        if pos == n // 2 and k < len(writes):
+            ctx.set(dut.threshold_high, writes[k][0])
+            ctx.set(dut.threshold_low, writes[k][1])
 
-    sim = Simulator(dut)
-    sim.add_clock(1e-8)
-    sim.add_testbench(bench)
-    sim.run()
+    async def bench(ctx):
+        out.extend(await drive(ctx, dut, beats, len(frames), before=before))
+
+    simulate(dut, bench)
     used = [(config.threshold_high, config.threshold_low)] + writes[:-1]
     for img, (high, low), beats in zip(frames, used, out):
         want = extract(img, config.replace(threshold_high=high, threshold_low=low))
@@ -217,26 +189,9 @@ def test_reset_in_mid_frame_recovers():
         await ctx.delay(3e-8)                            # three clock edges in reset
         ctx.set(sync.rst, 0)
         await ctx.tick()
-        pixels, i = full.ravel(), 0
-        while not (out and out[-1][1]):
-            if i < len(pixels):
-                ctx.set(dut.s_axis.tvalid, 1)
-                ctx.set(dut.s_axis.tdata, int(pixels[i]))
-                ctx.set(dut.s_axis.tuser, int(i == 0))
-                ctx.set(dut.s_axis.tlast, int(i % W == W - 1))
-            else:
-                ctx.set(dut.s_axis.tvalid, 0)
-            await ctx.delay(1e-9)
-            accepted = ctx.get(dut.s_axis.tready) and i < len(pixels)
-            if ctx.get(dut.m_axis.tvalid):
-                out.append((ctx.get(dut.m_axis.tdata), ctx.get(dut.m_axis.tlast)))
-            await ctx.tick()
-            i += accepted
+        out.extend(await drive(ctx, dut, video.beats_of(full), 1))
 
-    sim = Simulator(top)
-    sim.add_clock(1e-8)
-    sim.add_testbench(bench)
-    sim.run()
+    simulate(top, bench)
     want = extract(full, config)
-    keypoints, footer = records.decode(out)
+    keypoints, footer = records.decode(out[0])
     assert keypoints == want.records() and footer == want.footer
