@@ -988,6 +988,9 @@ def add_arguments(parser):
     parser.add_argument("-o", "--out", metavar="DIR", type=Path, required=True,
                         help="output directory: sweep.csv, sweep.json, plots, points/ cache")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--report", metavar="MD", type=Path, default=None,
+                        help="also write the results report (Markdown, plots copied beside it "
+                             "under results/; see orbacc.sim.report)")
     return parser
 
 
@@ -1026,5 +1029,8 @@ def run(args, config):
         print("  ".join(cell.rjust(w) for cell, w in zip(r, widths)).rstrip())
     print(f"{len(rows)} points ({rows.cached} cached, {len(rows.failed)} failed); wrote "
           + ", ".join(str(p) for p in rows.outputs))
+    if args.report is not None and len(rows.failed) < len(rows):
+        from .report import write_report
+        print(f"wrote {write_report(args.out, args.report)} and its plots")
     sys.stdout.flush()
     return 1 if rows.failed else 0

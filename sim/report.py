@@ -1,8 +1,8 @@
-#!/usr/bin/env python3
-"""Write ``docs/results.md`` (and copy its plots) from the folder of an ``orbacc sweep`` run.
+"""The results report (``docs/results.md`` and its plots) from the folder of a sweep.
 
-    orbacc sweep --vary angle_bins=18,30,32,64,72,360 --synth xilinx -o out/results
-    python scripts/results_report.py out/results [-o docs/results.md] [--ecp5]
+    orbacc sweep --vary angle_bins=18,30,32,64,72,360 --synth xilinx -o out/results \
+        --report docs/results.md
+    python -m orbacc.sim.report out/results [-o docs/results.md] [--ecp5]
 
 The report puts seed 002's Table III (matching error against angle discretisation) beside
 orbacc's figures on the same protocol, the floating-point reference's row (computed here with
@@ -80,22 +80,38 @@ def recommend(rows, lut):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m orbacc.sim.report",
+                                 description=__doc__.splitlines()[0])
     ap.add_argument("sweep_dir", type=Path)
     ap.add_argument("-o", "--output", type=Path, default=Path("docs/results.md"))
     ap.add_argument("--ecp5", action="store_true",
                     help="also place and route the recommended configuration on ECP5 (Fmax)")
     args = ap.parse_args(argv)
     try:
+        path = write_report(args.sweep_dir, args.output, ecp5=args.ecp5)
+    except ValueError as e:
+        print(f"orbacc report: error: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {path} and its plots in {path.parent / 'results'}")
+    return 0
+
+
+def write_report(sweep_dir, output, *, ecp5=False, command=None):
+    """Write the report of the sweep in ``sweep_dir`` to ``output`` (Markdown), copying the
+    plots into ``output``'s folder, under ``results/``. Returns ``output`` as a Path.
+
+    Raises ValueError (one line) when the sweep cannot be read or has no successful point.
+    """
+    sweep_dir, output = Path(sweep_dir), Path(output)
+    args = argparse.Namespace(sweep_dir=sweep_dir, output=output, ecp5=ecp5)
+    try:
         doc = json.loads((args.sweep_dir / "sweep.json").read_text())
     except (OSError, ValueError) as e:
-        print(f"results_report: cannot read {args.sweep_dir / 'sweep.json'}: {e}", file=sys.stderr)
-        return 2
+        raise ValueError(f"cannot read {args.sweep_dir / 'sweep.json'}: {e}") from None
     p = doc["parameters"]
     rows = [r for r in doc["rows"] if not r.get("error")]
     if not rows:
-        print("results_report: the sweep has no successful point", file=sys.stderr)
-        return 2
+        raise ValueError(f"the sweep in {sweep_dir} has no successful point")
     target = p.get("synth")
     lut = {"xilinx": "lut", "ecp5": "lut4"}.get(target)
     thetas = p["thetas"]
@@ -109,16 +125,15 @@ def main(argv=None):
             shown.append(name)
 
     varied = [v[0] for v in p["vary"]]
-    command = ("orbacc sweep " + " ".join(
+    command = command or ("orbacc sweep " + " ".join(
         f"--vary {n}={','.join('none' if x is None else str(x).lower() for x in vs)}"
         for n, vs in p["vary"]) + (f" --synth {target}" if target else "")
         + " --images " + " ".join(p["images"])
-        + " --thetas " + " ".join(f"{t:g}" for t in thetas) + f" -o {args.sweep_dir}")
+        + " --thetas " + " ".join(f"{t:g}" for t in thetas) + f" -o {args.sweep_dir}"
+        + f" --report {args.output}")
     out = ["# Results: accuracy against cost", "",
            "Produced by (2 cores; the synthesis of each point dominates, see "
-           "[synthesis.md](synthesis.md)):", "", "```sh", command,
-           f"python scripts/results_report.py {args.sweep_dir}"
-           + (" --ecp5" if args.ecp5 else ""), "```", "",
+           "[synthesis.md](synthesis.md)):", "", "```sh", command, "```", "",
            f"Base configuration: the defaults ({p['base']['width']}×{p['base']['height']}), "
            f"varying {', '.join(varied)}. Images: {', '.join(p['images'])}, fitted to the "
            f"frame ({p['fit']}). Rotations θ: {', '.join(f'{t:g}°' for t in thetas)}. "
@@ -207,8 +222,7 @@ def main(argv=None):
                 rep = synth.synthesize(cfg, "ecp5")
                 out += [f"On ECP5 (LFE5UM-85F, nextpnr-ecp5): {synth.summary(rep)}.", ""]
     args.output.write_text("\n".join(out).rstrip() + "\n")
-    print(f"wrote {args.output} and {len(shown)} plots in {figures}")
-    return 0
+    return args.output
 
 
 if __name__ == "__main__":
