@@ -67,16 +67,26 @@ def float_reference_row(doc):
     return row
 
 
-def recommend(rows, lut):
-    """The cheapest point of the LUT / descriptor-error Pareto front whose error is within
-    :data:`SLACK` of the best point's."""
+def recommend(rows, lut, budget=SEED_001["lut"]):
+    """Pick from the LUT / descriptor-error Pareto front.
+
+    Returns ``(choice, slack_choice, front)``: ``choice`` is the most accurate point of the
+    front within ``budget`` LUTs (seed 001's, the cheapest complete published ORB core: the
+    project's aim is to beat it), or the cheapest point when none fits; ``slack_choice`` is the
+    cheapest point whose error is within :data:`SLACK` of the best point's (what accuracy alone
+    would pick).
+    """
     placed = [r for r in rows if r.get(lut) is not None and r.get("dg_err_mean") is not None]
     if not placed:
-        return None, []
+        return None, None, []
     front = sweep.pareto_front(placed, x=lut, y="dg_err_mean")
     best = min(r["dg_err_mean"] for r in placed)
-    good = [r for r in front if r["dg_err_mean"] <= best + SLACK]
-    return min(good, key=lambda r: r[lut]), front
+    slack_choice = min((r for r in front if r["dg_err_mean"] <= best + SLACK),
+                       key=lambda r: r[lut])
+    fits = [r for r in front if r[lut] <= budget]
+    choice = (min(fits, key=lambda r: (r["dg_err_mean"], r[lut])) if fits
+              else min(front, key=lambda r: r[lut]))
+    return choice, slack_choice, front
 
 
 def main(argv=None):
@@ -193,23 +203,49 @@ def write_report(sweep_dir, output, *, ecp5=False, command=None):
             out.append("| " + " | ".join([str(r[n]) for n in varied]
                                          + [num(r.get(c), 1 if c in ("bram", "fmax_mhz") else 0)
                                             for c in cols] + [pct(r["dg_err_mean"])]) + " |")
+        spent = [r.get("synth_seconds") for r in rows if r.get("synth_seconds")]
+        bits = [r["bram_bits"] for r in rows if r.get("bram_bits")]
         out += ["", f"Seed 001 (four pyramid levels at 640×480, KR260): {SEED_001['lut']:,} LUT, "
                 f"{SEED_001['ff']:,} FF, {SEED_001['dsp']} DSP, 2.1 Mb BRAM. orbacc's core is one "
-                "level; it uses no DSP (shift-add blur, CORDIC).", ""]
+                "level; it uses no DSP (shift-add blur, CORDIC)"
+                + (f" and {min(bits) / 1e6:.2f}–{max(bits) / 1e6:.2f} Mb of block RAM (line "
+                   "buffers, band buffers, queues)" if bits else "") + ". The LUT count is not "
+                "monotonic in the bin count (in the measured sweep 30 bins cost 44 % more than "
+                "32, and 18 about as much as 32); why was not analysed here.", ""]
+        if spent:
+            out += [f"Synthesis time per point (as cached): "
+                    + ", ".join(f"{r['angle_bins'] if 'angle_bins' in r else '?'}: "
+                                f"{r['synth_seconds']:.0f} s" for r in rows
+                                if r.get("synth_seconds"))
+                    + f"; {sum(spent) / 60:.1f} min in all, about {sum(spent) / 120:.0f} min "
+                    "of wall time on 2 workers.", ""]
         for name in ("resources_vs_bins.png", "pareto.png"):
             if name in shown:
                 out += [f"![{name[:-4]}](results/{name})", ""]
-        choice, front = recommend(rows, lut)
+        choice, slack_choice, front = recommend(rows, lut)
         if choice is not None:
+            def name(r):
+                return ", ".join(f"{n}={r[n]}" for n in varied)
+
+            def figures(r):
+                return (f"{num(r[lut])} LUT, {pct(r['dg_err_mean'])} descriptor-only, "
+                        f"{pct(r['rot_err_mean'])} detected again")
+
             out += ["## Recommendation", "",
                     "Pareto front (LUT against descriptor-only error): " + ", ".join(
-                        f"{', '.join(f'{n}={r[n]}' for n in varied)} ({num(r[lut])} LUT, "
-                        f"{pct(r['dg_err_mean'])})" for r in front) + ".", "",
-                    f"Rule: the cheapest point of the front whose descriptor-only error is within "
-                    f"{100 * SLACK:.0f} percentage point of the best point's. It picks "
-                    + ", ".join(f"**{n}={choice[n]}**" for n in varied)
-                    + f" ({num(choice[lut])} LUT, {pct(choice['dg_err_mean'])} descriptor-only, "
-                    f"{pct(choice['rot_err_mean'])} detected again).", ""]
+                        f"{name(r)} ({num(r[lut])} LUT, {pct(r['dg_err_mean'])})"
+                        for r in front) + ".", "",
+                    f"Rule: the most accurate point of the front within seed 001's "
+                    f"{SEED_001['lut']:,} LUT (the cheapest complete ORB core published; "
+                    f"orbacc aims below it). It picks **{name(choice)}** ({figures(choice)}).",
+                    "",
+                    f"For comparison, accuracy alone (the cheapest point within "
+                    f"{100 * SLACK:.0f} percentage point of the best error) would pick "
+                    f"{name(slack_choice)} ({figures(slack_choice)})"
+                    + ("." if slack_choice is choice else
+                       f": {pct(choice['dg_err_mean'] - slack_choice['dg_err_mean'])} less "
+                       f"descriptor error for {num(slack_choice[lut] - choice[lut])} more LUT."),
+                    ""]
             default = OrbConfig()
             same = all(getattr(default, n) == choice[n] for n in varied)
             out.append("`OrbConfig`'s defaults already hold this choice." if same else

@@ -33,8 +33,8 @@ def _sweep_dir(tmp_path, rows):
 
 
 def test_report_tables_and_recommendation(tmp_path):
-    # 72 bins is within one point of the best (360) and cheaper: the rule picks it; 30 bins is
-    # cheaper still but 2 points worse; 64 bins is dominated by 72 (dearer and worse).
+    # Within seed 001's 35,059 LUT, 30 bins is the most accurate; 72 bins is within one point
+    # of the best (360) and the cheapest such; 64 bins is dominated by 72 (dearer and worse).
     rows = [_row(18, 30000, 0.10, 0.21), _row(30, 31000, 0.04, 0.18),
             _row(64, 41000, 0.030, 0.18), _row(72, 40000, 0.025, 0.18),
             _row(360, 90000, 0.020, 0.18)]
@@ -42,7 +42,8 @@ def test_report_tables_and_recommendation(tmp_path):
     text = out.read_text()
     assert "| 20° | 18 | 70.2 % | 10.0 % | 21.0 % |" in text
     assert "| 1° | 360 | 0.4 % | 2.0 % | 18.0 % |" in text
-    assert "It picks **angle_bins=72** (40,000 LUT" in text
+    assert "It picks **angle_bins=30** (31,000 LUT" in text
+    assert "would pick angle_bins=72 (40,000 LUT" in text and "9,000 more LUT" in text
     front = text.split("Pareto front")[1].split("\n")[0]
     assert "angle_bins=64" not in front and "angle_bins=30" in front
     assert "35,059 LUT" in text
