@@ -20,7 +20,7 @@ demo: setup
 	$(PYTHON) scripts/bench_model.py --runs 9
 
 test: setup
-	PYTHONWARNINGS=error $(PYTHON) -m pytest -n 2 -q
+	PYTHONWARNINGS=error $(PYTHON) -m pytest -n 2 -q --durations=30
 
 test-slow: setup
 	PYTHONWARNINGS=error $(PYTHON) -m pytest -n 2 -q -m slow
