@@ -93,20 +93,21 @@ def test_verilator_explicit_sequences():
 
 
 def test_icarus_cycles_equal_model():
-    """Both gaps at once on the densest frame and a photograph (64 x 64: Icarus is slow)."""
+    """Both gaps at once on the densest frame (64 x 64: Icarus runs the core at a few hundred
+    cycles/s, so photographs are in the slow cases)."""
     _require("icarus")
     config = OrbConfig(**SIZES["icarus"])
-    _compare("icarus", "defaults", _stream(config, ["lattice", "astronaut"]),
+    _compare("icarus", "defaults", _stream(config, ["lattice"]),
              cycles.duty(0.7, 5), cycles.duty(0.3, 6))
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("case", ["free", "backpressure"])
-def test_icarus_cycles_more(case):
+@pytest.mark.parametrize("case", ["free", "backpressure", "both"])
+def test_icarus_cycles_photographs(case):
     _require("icarus")
     config = OrbConfig(**SIZES["icarus"])
-    vd, rd = (1.0, 1.0) if case == "free" else (1.0, 0.1)
-    _compare("icarus", "defaults", _stream(config, ["camera", "noise"]),
+    vd, rd = {"free": (1.0, 1.0), "backpressure": (1.0, 0.1), "both": (0.7, 0.3)}[case]
+    _compare("icarus", "defaults", _stream(config, ["camera", "astronaut"]),
              cycles.duty(vd, 7), cycles.duty(rd, 8))
 
 

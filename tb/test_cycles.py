@@ -64,11 +64,16 @@ def _dots():
 DENSE = dict(cell_size=8, threshold_low=1, threshold_high=5)
 
 
+# The Verilog of the core is held to the same cycles in cocotb (tb/test_cocotb_cycles.py), on
+# every one of these stimuli; amaranth.sim runs the core at about 600 cycles/s, so the default
+# suite keeps two cases here and the rest are slow.
 @pytest.mark.parametrize("frames,changes,valid_duty,ready_duty", [
     (["camera", "astronaut"], {}, 1.0, 1.0),            # no stalls
-    (["camera"], {}, 0.6, 1.0),                         # tvalid gaps
-    (["noise"], {"band_capacity": 6, **DENSE}, 1.0, 0.2),  # backpressure
-    (["noise", "dots"], DENSE, 0.7, 0.01),              # both; the bank stall holds the input
+    pytest.param(["camera"], {}, 0.6, 1.0, marks=pytest.mark.slow),     # tvalid gaps
+    pytest.param(["noise"], {"band_capacity": 6, **DENSE}, 1.0, 0.2,    # backpressure
+                 marks=pytest.mark.slow),
+    pytest.param(["noise", "dots"], DENSE, 0.7, 0.01,   # both; the bank stall holds the input
+                 marks=pytest.mark.slow),
     (["noise"], {"cell_size": 0, **{k: DENSE[k] for k in ("threshold_low", "threshold_high")}},
      0.9, 0.02),                                        # one-row bands
 ], ids=["free", "valid-gaps", "backpressure", "both-bank-stall", "rows"])
@@ -85,6 +90,7 @@ def test_cycles_match_rtl(frames, changes, valid_duty, ready_duty):
     assert model.peaks == rtl[3]
 
 
+@pytest.mark.slow
 def test_cycles_match_rtl_on_malformed_frames():
     config = OrbConfig(**BASE)
     good = video.beats_of

@@ -396,7 +396,8 @@ def test_run_end_to_end_with_the_real_metrics(tmp_path, capsys):
                                 "--no-progress"])
     assert sweep.run(args, base) == 0
     stdout = capsys.readouterr().out.splitlines()
-    assert stdout[0].split() == ["angle_bins", "rot_err_mean", "desc_dist", "status"]
+    assert stdout[0].split() == ["angle_bins", "rot_err_mean", "dg_err_mean", "desc_dist",
+                                 "status"]
     assert [line.split()[0] for line in stdout[1:3]] == ["8", "32"]
     assert all(line.split()[-1] == "ok" for line in stdout[1:3])
     assert "2 points (0 cached, 0 failed)" in stdout[3] and str(out / "sweep.csv") in stdout[3]
@@ -408,6 +409,8 @@ def test_run_end_to_end_with_the_real_metrics(tmp_path, capsys):
         config = base.replace(angle_bins=bins)
         assert row["rot_err_20"] == repr(metrics.rotation_error(image, config, 20.0)["error"])
         assert row["rot_err_mean"] == row["rot_err_20"]
+        assert row["dg_err_20"] == repr(
+            metrics.descriptor_rotation_error(image, config, 20.0)["error"])
         assert row["desc_dist"] == repr(metrics.descriptor_distance(image, config))
         assert row["repeatability"] == repr(metrics.repeatability(image, config))
         agreement = metrics.reference_agreement(image, config)
