@@ -212,6 +212,9 @@ def write_report(sweep_dir, output, *, ecp5=False, command=None):
                    "buffers, band buffers, queues)" if bits else "") + ". The LUT count is not "
                 "monotonic in the bin count (in the measured sweep 30 bins cost 44 % more than "
                 "32, and 18 about as much as 32); why was not analysed here.", ""]
+        out += ["ECP5 (LUT4, EBR, Fmax after nextpnr) and the per-stage Fmax are in "
+                "[synthesis.md](synthesis.md): the default core takes 94 % of an LFE5UM-85F's "
+                "LUT4s and does not finish place and route in 15 minutes here.", ""]
         if spent:
             out += [f"Synthesis time per point (as cached): "
                     + ", ".join(f"{r['angle_bins'] if 'angle_bins' in r else '?'}: "
