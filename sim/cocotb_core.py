@@ -148,6 +148,11 @@ class _Task:
             self._task = None
 
 
+def _write_thresholds(dut, pair):
+    """Drive the run-time thresholds ``(high, low)``."""
+    dut.threshold_high.value, dut.threshold_low.value = pair
+
+
 class LeanDriver(_Task):
     """Streams frames into ``s_axis`` with the fewest handle accesses per cycle.
 
@@ -175,9 +180,7 @@ class LeanDriver(_Task):
         self.log = logging.getLogger("cocotb.tb.core.lean_driver")
 
     def _set_thresholds(self, frame):
-        high, low = self._thresholds[frame]
-        self._dut.threshold_high.value = high
-        self._dut.threshold_low.value = low
+        _write_thresholds(self._dut, self._thresholds[frame])
 
     async def _run(self):
         dut = self._dut
@@ -274,9 +277,7 @@ class AxiDriver(_Task):
         # Called when the previous frame's last beat is put on the bus: before the next
         # start of frame, after every pixel that needs the old thresholds was offered (the
         # core samples them at the start of frame only).
-        high, low = self._thresholds[frame]
-        self._dut.threshold_high.value = high
-        self._dut.threshold_low.value = low
+        _write_thresholds(self._dut, self._thresholds[frame])
 
     async def _run(self):
         self._set_thresholds(0)

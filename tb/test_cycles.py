@@ -3,55 +3,25 @@ input beat, every output beat and every stall."""
 
 import numpy as np
 import pytest
-from amaranth.sim import Simulator
 
 from orbacc.hw.top import OrbTop, timing
 from orbacc.model import OrbConfig, cycles, video
-from test_hw_top import BASE, FRAMES, H, W
+from test_hw_top import BASE, FRAMES, H, W, drive, simulate
 
 
 def rtl_timeline(config, beats, footers, valid, ready):
     """Drive ``beats`` with the model's source rule and record when things happen."""
     dut = OrbTop(config)
-    inputs, outputs, stalls, peaks = [], [], [], {}
+    got = {}
 
     async def bench(ctx):
-        i, cycle, offering, done = 0, 0, False, 0
-        while done < footers:
-            if not offering and i < len(beats) and valid(cycle):
-                offering = True
-            if offering:
-                p, u, last = beats[i]
-                ctx.set(dut.s_axis.tdata, p)
-                ctx.set(dut.s_axis.tuser, u)
-                ctx.set(dut.s_axis.tlast, last)
-            ctx.set(dut.s_axis.tvalid, int(offering))
-            r = ready(cycle)
-            ctx.set(dut.m_axis.tready, int(r))
-            await ctx.delay(1e-9)
-            accepted = offering and ctx.get(dut.s_axis.tready)
-            if offering and not accepted:
-                stalls.append(cycle)
-            if accepted:
-                inputs.append(cycle)
-            if r and ctx.get(dut.m_axis.tvalid):
-                last = bool(ctx.get(dut.m_axis.tlast))
-                outputs.append((cycle, last))
-                done += last
-            await ctx.tick()
-            cycle += 1
-            if accepted:
-                i, offering = i + 1, False
-            assert cycle < 400000, "the core stopped"
+        await drive(ctx, dut, beats, footers, valid, ready, timeline=got)
         status = ctx.get(dut.status)
-        peaks.update({name: int(getattr(status, "peak_" + name)) for name in
-                      ("keypoint_queue", "band_records", "event_queue", "output_queue")})
+        got["peaks"] = {name: int(getattr(status, "peak_" + name)) for name in
+                        ("keypoint_queue", "band_records", "event_queue", "output_queue")}
 
-    sim = Simulator(dut)
-    sim.add_clock(1e-8)
-    sim.add_testbench(bench)
-    sim.run()
-    return inputs, outputs, stalls, peaks
+    simulate(dut, bench)
+    return got["inputs"], got["outputs"], got["stalls"], got["peaks"]
 
 
 def _dots():

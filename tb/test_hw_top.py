@@ -28,38 +28,50 @@ FRAMES = _frames()
 
 
 async def drive(ctx, dut, beats, footers, valid=lambda c: True, ready=lambda c: True,
-                before=None):
+                before=None, timeline=None):
     """Offer ``beats`` (pixel, tuser, tlast) and collect the output until ``footers`` footers
     have left; return the output beats ``(tdata, tlast)`` of each frame.
 
-    ``before(ctx, i)``, if given, runs before each cycle with the index of the beat on offer
-    (the place to write run-time inputs such as the thresholds).
+    The source rule of ``orbacc.model.cycles``: at cycle n the next beat is offered when
+    ``valid(n)`` and held until taken; ``m_axis.tready`` is ``ready(n)``. ``before(ctx, i)``,
+    if given, runs before each cycle with the index of the next beat (the place to write
+    run-time inputs such as the thresholds). ``timeline``, if given, is a dict that receives
+    the cycles of the accepted inputs, the outputs ``(cycle, is_footer)`` and the stalls.
     """
     out, frame = [], []
-    i, cycle = 0, 0
+    inputs, outputs, stalls = [], [], []
+    i, cycle, offering = 0, 0, False
     while len(out) < footers:
         if before is not None:
             before(ctx, i)
-        offer = i < len(beats) and valid(cycle)
-        if offer:
+        if not offering and i < len(beats) and valid(cycle):
+            offering = True
             p, u, last = beats[i]
             ctx.set(dut.s_axis.tdata, p)
             ctx.set(dut.s_axis.tuser, u)
             ctx.set(dut.s_axis.tlast, last)
-        ctx.set(dut.s_axis.tvalid, int(offer))
+        ctx.set(dut.s_axis.tvalid, int(offering))
         rdy = int(ready(cycle))
         ctx.set(dut.m_axis.tready, rdy)
         await ctx.delay(1e-9)
-        accepted = offer and ctx.get(dut.s_axis.tready)
+        accepted = offering and ctx.get(dut.s_axis.tready)
+        if accepted:
+            inputs.append(cycle)
+        elif offering:
+            stalls.append(cycle)
         if rdy and ctx.get(dut.m_axis.tvalid):
             frame.append((ctx.get(dut.m_axis.tdata), ctx.get(dut.m_axis.tlast)))
+            outputs.append((cycle, bool(frame[-1][1])))
             if frame[-1][1]:
                 out.append(frame)
                 frame = []
         await ctx.tick()
         cycle += 1
-        i += accepted
-        assert cycle < 4 * len(beats) + 40000, "the core stopped"
+        if accepted:
+            i, offering = i + 1, False
+        assert cycle < 8 * len(beats) + 40000, "the core stopped"
+    if timeline is not None:
+        timeline.update(inputs=inputs, outputs=outputs, stalls=stalls)
     return out
 
 
