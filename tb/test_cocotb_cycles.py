@@ -111,23 +111,25 @@ def test_icarus_cycles_photographs(case):
              cycles.duty(vd, 7), cycles.duty(rd, 8))
 
 
-def test_cli_cycles_rtl_writes_the_models_file(tmp_path, monkeypatch):
-    """``orbacc cycles --backend verilator`` and ``--backend model``: byte-identical JSON."""
+@pytest.mark.parametrize("sim", ["verilator", pytest.param("icarus", marks=pytest.mark.slow)])
+def test_cli_cycles_rtl_writes_the_models_file(tmp_path, monkeypatch, sim):
+    """``orbacc cycles --backend verilator|icarus`` and ``--backend model``: byte-identical
+    JSON."""
     from orbacc.sim import cli
 
-    _require("verilator")
-    config = OrbConfig(**SIZES["verilator"])
+    _require(sim)
+    config = OrbConfig(**SIZES[sim])
     image = tmp_path / "lattice.png"
     cv2.imwrite(str(image), make_frame("lattice", config))
     monkeypatch.setattr(backends, "core_build_dir",
                         lambda config, sim: BUILD_ROOT / f"top-defaults-{sim}")
-    args = [str(image), "--set", f"width={config.width}", f"height={config.height}",
+    args = [str(image), "--set", *(f"{k}={v}" for k, v in SIZES[sim].items()),
             "--valid-duty", "0.9", "--valid-seed", "4", "--ready-duty", "0.3", "--ready-seed",
             "5", "--frames", "2"]
     out = {}
-    for backend in ("verilator", "model"):
+    for backend in (sim, "model"):
         out[backend] = tmp_path / f"{backend}.json"
         assert cli.main(["cycles", *args, "--backend", backend, "--json", str(out[backend])]) == 0
-    assert out["verilator"].read_bytes() == out["model"].read_bytes()
+    assert out[sim].read_bytes() == out["model"].read_bytes()
     doc = json.loads(out["model"].read_text())
     assert sum(o["footer"] for o in doc["outputs"]) == 2 and doc["totals"]["stall_cycles"] > 0
