@@ -249,6 +249,17 @@ def _verilator_make_flags():
             os.environ["MAKEFLAGS"] = old
 
 
+def _run_core_test(sim, source, build_dir, args, testcase):
+    """Run one test of :mod:`orbacc.sim.cocotb_core` on the core in ``build_dir``, with the
+    Verilator build settings above when ``sim`` is Verilator."""
+    flags = _verilator_make_flags() if sim == "verilator" else contextlib.nullcontext()
+    with flags:
+        return runner.run_cocotb(
+            sim, TOPLEVEL, [source], TEST_MODULE, build_dir, args=args,
+            build_args=_verilator_build_args() if sim == "verilator" else (),
+            testcase=testcase)
+
+
 @dataclasses.dataclass(frozen=True)
 class FramesRun:
     """Outcome of :func:`run_frames`.
@@ -360,12 +371,7 @@ def run_frames(frames, config, sim="verilator", *, build_dir=None, names=None, t
                 "check": check, "output": str(output)}
         if thresholds is not None:
             args["thresholds"] = [[int(h), int(lo)] for h, lo in thresholds]
-        flags = _verilator_make_flags() if sim == "verilator" else contextlib.nullcontext()
-        with flags:
-            run = runner.run_cocotb(
-                sim, TOPLEVEL, [source], TEST_MODULE, build_dir, args=args,
-                build_args=_verilator_build_args() if sim == "verilator" else (),
-                testcase="test_core_frames")
+        run = _run_core_test(sim, source, build_dir, args, "test_core_frames")
         beats = _read_beats(output, len(frames))
     return FramesRun(sim=sim, build_dir=build_dir, beats=beats, metrics=run.metrics,
                      generate_seconds=generate_seconds, build_seconds=run.build_seconds,
@@ -416,12 +422,7 @@ def run_cycles(beats, config, sim="verilator", valid=None, ready=None, *, build_
         out = build_dir / "timeline.json"
         out.unlink(missing_ok=True)
         args["timeline"] = str(out)
-        flags = _verilator_make_flags() if sim == "verilator" else contextlib.nullcontext()
-        with flags:
-            run = runner.run_cocotb(
-                sim, TOPLEVEL, [source], TEST_MODULE, build_dir, args=args,
-                build_args=_verilator_build_args() if sim == "verilator" else (),
-                testcase="test_core_cycles")
+        run = _run_core_test(sim, source, build_dir, args, "test_core_cycles")
         timeline = cycle_model.Timeline.from_dict(json.loads(out.read_text()))
     timeline.simulation = {"simulator": sim, **run.metrics,
                            "build_seconds": run.build_seconds, "run_seconds": run.test_seconds}
@@ -444,13 +445,9 @@ def simulator_baseline(config, sim="verilator", *, build_dir=None, cycles=20000)
     build_dir.mkdir(parents=True, exist_ok=True)
     with _locked(build_dir):
         source, generate_seconds = prepare_core(config, build_dir, sim)
-        flags = _verilator_make_flags() if sim == "verilator" else contextlib.nullcontext()
-        with flags:
-            run = runner.run_cocotb(
-                sim, TOPLEVEL, [source], TEST_MODULE, build_dir,
-                args={"config": config.to_dict(), "baseline_cycles": int(cycles)},
-                build_args=_verilator_build_args() if sim == "verilator" else (),
-                testcase="test_simulator_baseline")
+        run = _run_core_test(sim, source, build_dir,
+                             {"config": config.to_dict(), "baseline_cycles": int(cycles)},
+                             "test_simulator_baseline")
     return run.metrics["baseline"], {"generate_seconds": generate_seconds,
                                      "build_seconds": run.build_seconds,
                                      "test_seconds": run.test_seconds}
