@@ -117,12 +117,18 @@ def test_accumulator_ecp5(acc_ecp5):
     assert r["ff"] == 8 and r["cells"].get("TRELLIS_FF") == 8
     # 8 bits of CCU2C carry: 4 cells of 2 LUT4s each, and nextpnr counts them the same way.
     assert r["lut4"] == r["lut4_carry"] + r["lut4_logic"] + r["lut4_ram"] + r["lut4_ramw"]
-    assert r["lut4_carry"] == 2 * r["cells"]["CCU2C"] > 0 and r["pnr_lut4"] == r["lut4"]
+    assert r["lut4_carry"] == 2 * r["cells"]["CCU2C"] > 0
+    # nextpnr places the harness too: its LUT4s (the output shift register's load muxes).
+    assert r["pnr_lut4"] == r["lut4"] + r["harness_lut4"] and r["harness_lut4"] >= 7
+    assert r["harness_cells"]["TRELLIS_FF"] == 8 + 1 + 8         # inputs, reset, outputs
     assert r["ebr"] == r["dsp"] == r["lutram"] == 0
     assert r["fmax_mhz"] > 100 and r["timing_met"] is True and r["clocks"] == {"clk": r["fmax_mhz"]}
     assert r["critical_path"]["delay_ns"] == pytest.approx(1000 / r["fmax_mhz"], rel=0.05)
+    assert r["critical_path"]["in_design"] is True                   # the adder, not the harness
     assert r["tools"]["nextpnr"].startswith("nextpnr") and r["pnr"] is True
-    assert "--out-of-context" in r["flow"]["nextpnr"] and "--um-85k" in r["flow"]["nextpnr"]
+    assert "--um-85k" in r["flow"]["nextpnr"] and f"-top {synth.HARNESS}" in r["flow"]["yosys"]
+    # The clock is on the global network (a DCCA), not in the general routing.
+    assert r["pnr_utilization"]["DCCA"] == 1
     line = synth.summary(r)
     assert line.startswith(f"ecp5 LFE5UM-85F-6BG381C: {r['lut4']} LUT4  8 FF  0 EBR  0 DSP  Fmax ")
     assert f"Fmax {r['fmax_mhz']:.1f} MHz" in line
@@ -140,6 +146,22 @@ def test_ecp5_without_pnr(cache, acc_ecp5, acc_xilinx, monkeypatch):
                                        "  0 DSP  no Fmax (not placed)  (")
     # xilinx ignores pnr: the same result and key either way.
     assert synth.synthesize_verilog(ACC, "acc8", "xilinx", cache_dir=cache, pnr=False)["cached"]
+
+
+def test_harness_ports():
+    """Every input but the clock feeds from ``pi`` in port order, every output to the shift
+    register; the design is kept as a module of its own."""
+    text = synth.harness_verilog(ACC, "acc8")
+    assert f"module {synth.HARNESS}(input clk, input rst, input [7:0] pi, input ld, output so);" in text
+    assert ".a(in_r[7:0])" in text and ".acc(out_w[7:0])" in text and ".rst(rst_r)" in text
+    assert "(* keep_hierarchy *) acc8 core (" in text
+    with pytest.raises(ValueError, match="module 'nope' is not in the Verilog text"):
+        synth.harness_verilog(ACC, "nope")
+
+
+def test_harness_missing_top_is_one_line(tmp_path):
+    with pytest.raises(synth.SynthError, match="^no timing harness: module 'nope' is not in"):
+        synth.synthesize_verilog(ACC, "nope", "ecp5", cache_dir=tmp_path)
 
 
 @pytest.fixture(scope="module")
@@ -180,7 +202,7 @@ def test_line_buffer_memory(cache, target):
     else:
         assert r["ebr"] == r["cells"]["DP16KD"] > 0 and r["pnr_utilization"]["DP16KD"] == r["ebr"]
         # Distributed RAM is 6 LUT4s per DPR16X4 in nextpnr's count too.
-        assert r["pnr_lut4"] == r["lut4"]
+        assert r["pnr_lut4"] == r["lut4"] + r["harness_lut4"]
 
 
 # -- cache ------------------------------------------------------------------------------------
