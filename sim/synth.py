@@ -20,7 +20,7 @@ Flows (:func:`yosys_script`, :func:`nextpnr_args`; the tools are the PyPI packag
   (LFE5UM-85F, speed grade 6, the slowest and nextpnr's default). The harness registers every
   input of the design, loads its outputs into a shift register read out on one pin and keeps
   the design as its own module (``keep_hierarchy``), so the design's counts are its own while
-  nextpnr sees a chip with 32 pins, whose clock it puts on the global network. (Out of context,
+  nextpnr sees a chip with 5 pins, whose clock it puts on the global network. (Out of context,
   nextpnr-ecp5 routes the clock through the general fabric, which for the 20,000 flip-flops of
   the core is what kept place and route from finishing.) ``fmax_mhz`` is the achieved maximum
   frequency of the clock ``clk`` after routing; with ``--timing-allow-fail`` a design slower
@@ -184,13 +184,13 @@ def _ports(text, top):
 def harness_verilog(text, top):
     """The timing harness of module ``top`` (in Verilog ``text``): module :data:`HARNESS`.
 
-    Its pins are ``clk``, ``rst``, ``pi`` (the design's other inputs, side by side), ``ld`` and
-    ``so``. Every input of the design, ``rst`` included, comes from a register of the
-    harness; every output goes to a shift register that loads them all when ``ld`` is 1 and
+    Its pins are ``clk``, ``rst``, ``si``, ``ld`` and ``so``. The design's inputs (all but
+    ``clk``; ``rst`` through a register of its own) come from a shift register filled from
+    ``si``; its outputs go to a shift register that loads them all when ``ld`` is 1 and
     otherwise shifts towards ``so``. Nothing of the design is left unobserved, so Yosys
-    removes none of it, and every path of the design starts and ends at a register, as it
-    would inside a larger design. The design instance has ``keep_hierarchy``: it stays a
-    module of its own, whose cell counts are the design's alone.
+    removes none of it; every path of the design starts and ends at a register, as it would
+    inside a larger design; and five pins fit any package. The design instance has
+    ``keep_hierarchy``: it stays a module of its own, whose cell counts are the design's alone.
 
     Raises
     ------
@@ -204,28 +204,33 @@ def harness_verilog(text, top):
         raise ValueError(f"module {top!r} has no output to observe")
     names = {n for _, _, n in ports}
     ni, no = max(1, sum(w for w, _ in ins)), sum(w for w, _ in outs)
+
+    def pin(name):                           # an escaped identifier ends at a space
+        return f".{name} " if name.startswith("\\") else f".{name}"
+
     conns, lo = [], 0
     for w, n in ins:
-        conns.append(f"    .{n}(in_r[{lo + w - 1}:{lo}])")
+        conns.append(f"    {pin(n)}(in_sh[{lo + w - 1}:{lo}])")
         lo += w
     lo = 0
     for w, n in outs:
-        conns.append(f"    .{n}(out_w[{lo + w - 1}:{lo}])")
+        conns.append(f"    {pin(n)}(out_w[{lo + w - 1}:{lo}])")
         lo += w
     conns = [f"    .{n}({src})" for n, src in (("clk", "clk"), ("rst", "rst_r")) if n in names] + conns
-    shift = f"{{1'b0, out_sh[{no - 1}:1]}}" if no > 1 else "1'b0"
+    shift_in = f"{{in_sh[{ni - 2}:0], si}}" if ni > 1 else "si"
+    shift_out = f"{{1'b0, out_sh[{no - 1}:1]}}" if no > 1 else "1'b0"
     return "\n".join([
-        f"// Timing harness of {top} (orbacc.sim.synth.harness_verilog): registered inputs,",
-        "// outputs loaded into a shift register read out on one pin.",
-        f"module {HARNESS}(input clk, input rst, input [{ni - 1}:0] pi, input ld, output so);",
-        f"  reg [{ni - 1}:0] in_r;",
+        f"// Timing harness of {top} (orbacc.sim.synth.harness_verilog): inputs shifted in,",
+        "// outputs loaded into a shift register and shifted out.",
+        f"module {HARNESS}(input clk, input rst, input si, input ld, output so);",
+        f"  reg [{ni - 1}:0] in_sh;",
         "  reg rst_r;",
         f"  reg [{no - 1}:0] out_sh;",
         f"  wire [{no - 1}:0] out_w;",
         "  always @(posedge clk) begin",
-        "    in_r <= pi;",
+        f"    in_sh <= {shift_in};",
         "    rst_r <= rst;",
-        f"    out_sh <= ld ? out_w : {shift};",
+        f"    out_sh <= ld ? out_w : {shift_out};",
         "  end",
         "  assign so = out_sh[0];",
         f"  (* keep_hierarchy *) {top} core (",

@@ -149,11 +149,11 @@ def test_ecp5_without_pnr(cache, acc_ecp5, acc_xilinx, monkeypatch):
 
 
 def test_harness_ports():
-    """Every input but the clock feeds from ``pi`` in port order, every output to the shift
-    register; the design is kept as a module of its own."""
+    """Every input but the clock comes from the input shift register in port order, every
+    output goes to the output shift register; the design is kept as a module of its own."""
     text = synth.harness_verilog(ACC, "acc8")
-    assert f"module {synth.HARNESS}(input clk, input rst, input [7:0] pi, input ld, output so);" in text
-    assert ".a(in_r[7:0])" in text and ".acc(out_w[7:0])" in text and ".rst(rst_r)" in text
+    assert f"module {synth.HARNESS}(input clk, input rst, input si, input ld, output so);" in text
+    assert ".a(in_sh[7:0])" in text and ".acc(out_w[7:0])" in text and ".rst(rst_r)" in text
     assert "(* keep_hierarchy *) acc8 core (" in text
     with pytest.raises(ValueError, match="module 'nope' is not in the Verilog text"):
         synth.harness_verilog(ACC, "nope")
