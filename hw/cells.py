@@ -216,11 +216,15 @@ class Cells(wiring.Component):
             ev_f[name] = ev[lo:lo + width]
             lo += width
         index = Signal(range(depth + 1), name="emit_index")
+        # A record is read in two cycles: the bank's read (``inflight``), then a register
+        # (``loaded``), so that no path runs from a block RAM's output through the survival
+        # test into the output queue.
         inflight = Signal(name="inflight")
+        loaded = Signal(name="loaded")
         issue = Signal(name="issue")
         kp_count = Signal(32, name="emitted")
         kp_strong = Signal(32, name="emitted_strong")
-        rdata = Signal(rec_bits, name="emit_record")
+        rdata = Signal(rec_bits, name="emit_record", reset_less=True)
         fields = {}
         lo = 0
         for name, width in rec_fields:
@@ -229,14 +233,14 @@ class Cells(wiring.Component):
         survive = Signal(name="survive")
         e_flags = Signal(cells_x, name="emit_flags")
 
+        m.d.sync += rdata.eq(Mux(ev_f["rbank"], rports[1].data, rports[0].data))
         m.d.comb += [
-            rdata.eq(Mux(ev_f["rbank"], rports[1].data, rports[0].data)),
             e_flags.eq(flags[ev_f["fbank"]]),
             survive.eq(fields["strong"] | ~e_flags.bit_select(cell_of(fields["x"]), 1)),
         ]
         for rp in rports:
             m.d.comb += [rp.addr.eq(index), rp.en.eq(issue)]
-        m.d.sync += inflight.eq(issue)
+        m.d.sync += [inflight.eq(issue), loaded.eq(inflight)]
 
         beat = Signal(records.BEAT_BITS, name="keypoint_beat")
         f = records.KEYPOINT_FIELDS
@@ -245,7 +249,7 @@ class Cells(wiring.Component):
                             | (fields["score"] << f["score"][0])
                             | (fields["bin"] << f["angle_bin"][0])
                             | (fields["strong"] << f["strong"][0]))
-        with m.If(inflight & survive):
+        with m.If(loaded & survive):
             m.d.comb += [out.w_en.eq(1), out.w_data.eq(Cat(beat, Const(0, 1)))]
             m.d.sync += [kp_count.eq(kp_count + 1), kp_strong.eq(kp_strong + fields["strong"])]
 
@@ -264,11 +268,11 @@ class Cells(wiring.Component):
                     m.d.sync += [ev.eq(events.r_data), index.eq(0)]
                     m.next = "Band"
             with m.State("Band"):
-                # Room for this read and the one in flight.
-                m.d.comb += issue.eq((index < ev_f["count"]) & (out.level < _OUT_DEPTH - 2))
+                # Room for this read and the two in flight.
+                m.d.comb += issue.eq((index < ev_f["count"]) & (out.level < _OUT_DEPTH - 3))
                 with m.If(issue):
                     m.d.sync += index.eq(index + 1)
-                with m.If((index == ev_f["count"]) & ~inflight):
+                with m.If((index == ev_f["count"]) & ~inflight & ~loaded):
                     m.d.sync += [flags[ev_f["fbank"]].eq(0),
                                  busy.bit_select(ev_f["rbank"], 1).eq(0)]
                     with m.If(ev_f["last"]):

@@ -22,10 +22,17 @@ of any data register), and the data registers need no reset.
 stage     registers
 ========  =============================================================================
 groups    per band group ``g``: ``p_g`` = sum of its pixels, ``q_g`` = sum of ``v * I``
-bands     per band ``h``: ``s_h``, ``t_h`` (prefix sums over the groups, Sklansky network)
-chain     ``c10_d``, ``c01_d`` (d = 1 .. 30) and ``m10``, ``m01`` (d = 0); the weights
-          ``u * s_h`` are shift-add constant multiples shared by ``u`` and ``-u``
+prefix    the first two levels of the prefix sums over the groups (Sklansky network):
+          ``sp_{g}_r``, ``tp_{g}_r``
+bands     per band ``h``: ``s_h``, ``t_h`` (the last two levels of the prefix sums)
+weights   ``ws_k`` = ``k * s_h`` for k = 1 .. 15, shift-add constant multiples shared by the
+          offsets ``u`` and ``-u``, and ``tw_h``, the band sums ``t_h`` one stage later
+chain     ``c10_d``, ``c01_d`` (d = 1 .. 30) and ``m10``, ``m01`` (d = 0)
 ========  =============================================================================
+
+The prefix sums and the weights have stages of their own so that no register-to-register
+path holds more than two adders in series (the ECP5 Fmax of the stage rose from 73 MHz, with
+four adders from ``q_g`` to ``t_h``, to the figure in ``docs/synthesis.md``).
 
 All multiplications are by constants and written as shifts and adds. Register widths come
 from the exact value ranges of 8-bit pixels, computed at generation time.
@@ -50,7 +57,7 @@ COLUMN = data.ArrayLayout(PIXEL, DIAMETER)
 
 _PIXEL_MAX = (1 << PIXEL_BITS) - 1
 #: Register stages from the entering column to the moments.
-_STAGES = ("groups", "bands", "chain")
+_STAGES = ("groups", "prefix", "bands", "weights", "chain")
 
 
 def _groups():
@@ -92,15 +99,27 @@ def _weighted(terms):
                   for shift, sign in csd(abs(k))])
 
 
-def _sklansky(m, name, values, shapes):
+def _sklansky(m, name, values, shapes, en, cut):
     """Prefix sums of ``values`` (Sklansky network, depth ceil(log2 n)); returns the n prefixes.
 
     Intermediate prefixes are named comb signals ``{name}_{i}_{level}`` so that every
-    sum is built once.
+    sum is built once. After the first ``cut`` levels every prefix goes through a register
+    ``{name}_{i}_r`` (advanced by ``en``): the network spans two pipeline stages.
     """
+    def stage(prefix):
+        staged = []
+        for i, value in enumerate(prefix):
+            reg = Signal.like(value, name=f"{name}_{i}_r", reset_less=True)
+            with m.If(en):
+                m.d.sync += reg.eq(value)
+            staged.append(reg)
+        return staged
+
     prefix = list(values)
     span, level = 1, 0
     while span < len(prefix):
+        if level == cut:
+            prefix = stage(prefix)
         nxt = list(prefix)
         for i in range(len(prefix)):
             if (i // span) % 2:  # upper half of a block of 2 * span: add the lower half's last
@@ -108,6 +127,8 @@ def _sklansky(m, name, values, shapes):
                 m.d.comb += node.eq(prefix[i] + prefix[(i // span) * span - 1])
                 nxt[i] = node
         prefix, span, level = nxt, span * 2, level + 1
+    if level <= cut:                 # a network of at most ``cut`` levels: register its output
+        prefix = stage(prefix)
     return prefix
 
 
@@ -176,7 +197,7 @@ class Moments(wiring.Component):
     @property
     def latency(self):
         """``en`` cycles from the column at ``x + 15`` entering to the moments of centre ``x``
-        appearing: one per stage (groups, bands, chain), 3."""
+        appearing: one per stage (groups, prefix, bands, weights, chain), 5."""
         return len(_STAGES)
 
     @property
@@ -217,8 +238,8 @@ class Moments(wiring.Component):
         # Band g holds the rows of groups 0..g, |v| <= groups[g][1][-1].
         s_hi = [_PIXEL_MAX * sum(npix[:g + 1]) for g in range(len(groups))]
         t_hi = [_PIXEL_MAX * sum(vsum[:g + 1]) for g in range(len(groups))]
-        s_next = _sklansky(m, "sp", p, [_shape(0, hi) for hi in s_hi])
-        t_next = _sklansky(m, "tp", q, [_shape(-hi, hi) for hi in t_hi])
+        s_next = _sklansky(m, "sp", p, [_shape(0, hi) for hi in s_hi], self.en, cut=2)
+        t_next = _sklansky(m, "tp", q, [_shape(-hi, hi) for hi in t_hi], self.en, cut=2)
         s, t = [], []
         for g, (w, vs) in enumerate(groups):
             h = vs[-1]
@@ -234,9 +255,17 @@ class Moments(wiring.Component):
         band = [max(g for g, (w, _) in enumerate(groups) if w >= k) for k in range(RADIUS + 1)]
         weighted = {}
         for k in range(1, RADIUS + 1):  # k * s, shared by the offsets +k and -k
-            ws = Signal(_shape(0, k * s_hi[band[k]]), name=f"ws_{k}")
-            m.d.comb += ws.eq(_weighted([(k, s[band[k]])]))
+            ws = Signal(_shape(0, k * s_hi[band[k]]), name=f"ws_{k}", reset_less=True)
+            with m.If(self.en):
+                m.d.sync += ws.eq(_weighted([(k, s[band[k]])]))
             weighted[k] = ws
+        t_late = []
+        for g, t_g in enumerate(t):
+            tw = Signal.like(t_g, name=f"tw_{groups[g][1][-1]}", reset_less=True)
+            with m.If(self.en):
+                m.d.sync += tw.eq(t_g)
+            t_late.append(tw)
+        t = t_late
 
         lo10 = hi10 = lo01 = hi01 = 0   # value range of the partial sums, for their widths
         prev10 = prev01 = None

@@ -24,8 +24,9 @@ The control it reproduces (``hw/video.py``, ``hw/cells.py``, ``hw/top.py``):
   one when the 4-entry event queue is full, holds the whole pipeline (``stall``). The last band
   of a frame is closed by ``frame_done``, one cycle after the flush.
 * Emission reads a closed band one record per cycle (when the 8-entry output queue has room for
-  two more), sends its survivors, clears the bank one cycle after the last read, and after the
-  last band of a frame sends the footer. Both queues are ``amaranth.lib.fifo.SyncFIFOBuffered``:
+  three more), each record reaching the survival test one cycle after its read (a register
+  behind the block RAM), sends its survivors, clears the bank two cycles after the last read,
+  and after the last band of a frame sends the footer. Both queues are ``amaranth.lib.fifo.SyncFIFOBuffered``:
   a beat written at cycle n can be read from cycle n + 2.
 """
 
@@ -292,7 +293,8 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
     open_valid, open_band, open_frame, open_bank_bit = False, 0, -1, 0
     busy, base = [False, False], 0
     events, out = _Fifo(_EVENT_DEPTH), _Fifo(_OUT_DEPTH)
-    emit, ev, index, inflight, inflight_survive = "Idle", None, 0, False, False
+    emit, ev, index = "Idle", None, 0
+    inflight, inflight_survive, loaded, loaded_survive = False, False, False, False
 
     i, offering = 0, False
     inputs, outputs, stalls = [], [], []
@@ -347,9 +349,9 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
         ev_r_en = emit == "Idle"
         issue, out_w, out_data, band_done = False, False, None, False
         if emit == "Band":
-            issue = index < len(ev[1]) and out.level < _OUT_DEPTH - 2
-            band_done = index == len(ev[1]) and not inflight
-        if inflight and inflight_survive:
+            issue = index < len(ev[1]) and out.level < _OUT_DEPTH - 3
+            band_done = index == len(ev[1]) and not inflight and not loaded
+        if loaded and loaded_survive:
             out_w, out_data = True, False
         footer_write = emit == "Footer" and out.w_rdy
         if footer_write:
@@ -414,6 +416,7 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
                 emit = "Footer" if ev[2] else "Idle"
         elif emit == "Footer" and footer_write:
             emit = "Idle"
+        loaded, loaded_survive = inflight, inflight_survive
         inflight_survive = ev[1][index - 1] if issue else False
         inflight = issue
         out.step(out_w, out_data, r_en)

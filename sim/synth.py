@@ -531,9 +531,16 @@ def cache_dir_default():
     return cache_root() / "synth"
 
 
+#: A design whose harness stands for the harness code in the cache key.
+_HARNESS_SAMPLE = ("module sample(a, clk, rst, \\b$1 , q);\n  input [3:0] a;\n  input clk;\n"
+                   "  input rst;\n  input \\b$1 ;\n  output [1:0] q;\nendmodule\n")
+
+
 def _key(target, design, top, pnr):
     material = {"version": CACHE_VERSION, "target": target, "design": design, "top": top,
                 "packages": _package_versions(target), "script": yosys_script(target, top),
+                "harness": harness_verilog(_HARNESS_SAMPLE, "sample") if target == "ecp5"
+                else None,
                 "nextpnr": nextpnr_args() if pnr else None}
     return hashlib.sha256(json.dumps(material, sort_keys=True).encode()).hexdigest()
 
