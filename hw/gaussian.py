@@ -139,8 +139,9 @@ class Gaussian(wiring.Component):
     """
 
     _PASS_STAGES = 3    # register stages of one 1-D pass: pairs, products, sum
-    #: En-cycles from the column of centre x+3 to the blurred pixel of centre x.
-    LATENCY = 2 * _PASS_STAGES
+    #: En-cycles from the column of centre x+3 to the blurred pixel of centre x: the input
+    #: register (the column comes from a block RAM, whose output is slow), then both passes.
+    LATENCY = 1 + 2 * _PASS_STAGES
 
     def __init__(self, config):
         if not isinstance(config, OrbConfig):
@@ -196,8 +197,9 @@ class Gaussian(wiring.Component):
 
     @property
     def latency(self):
-        """Accepted beats from the column ``x + 3`` going in to the pixel of centre ``x``: 6."""
-        return 2 * self._PASS_STAGES
+        """Accepted beats from the column ``x + 3`` going in to the pixel of centre ``x``: 7
+        (the input register, then three stages per pass)."""
+        return self.LATENCY
 
     def _pass(self, m, name, values, value_max, total_bits, const=0):
         """Add one 1-D pass over ``TAPS`` values in 0..value_max; return its registered sum.
@@ -236,8 +238,12 @@ class Gaussian(wiring.Component):
         tags = Signal(self.latency)
 
         with m.If(self.en):     # every register of the datapath advances on `en`
-            vert = [self._pass(m, f"v{p}", [self.i[p][r] for r in range(TAPS)], pixel_max,
-                               self.column_bits)
+            column = [[Signal(PIXEL_BITS, name=f"in{p}_{r}", reset_less=True)
+                       for r in range(TAPS)] for p in range(self._lanes)]
+            for p in range(self._lanes):
+                for r in range(TAPS):
+                    m.d.sync += column[p][r].eq(self.i[p][r])
+            vert = [self._pass(m, f"v{p}", column[p], pixel_max, self.column_bits)
                     for p in range(self._lanes)]
 
             # The last TAPS-1 column sums, oldest first, then the lanes' new ones.

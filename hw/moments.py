@@ -21,6 +21,7 @@ of any data register), and the data registers need no reset.
 ========  =============================================================================
 stage     registers
 ========  =============================================================================
+column    ``in_r``: the entering column (it comes from a block RAM, whose output is slow)
 groups    per band group ``g``: ``p_g`` = sum of its pixels, ``q_g`` = sum of ``v * I``
 prefix    the first two levels of the prefix sums over the groups (Sklansky network):
           ``sp_{g}_r``, ``tp_{g}_r``
@@ -57,7 +58,7 @@ COLUMN = data.ArrayLayout(PIXEL, DIAMETER)
 
 _PIXEL_MAX = (1 << PIXEL_BITS) - 1
 #: Register stages from the entering column to the moments.
-_STAGES = ("groups", "prefix", "bands", "weights", "chain")
+_STAGES = ("column", "groups", "prefix", "bands", "weights", "chain")
 
 
 def _groups():
@@ -197,7 +198,7 @@ class Moments(wiring.Component):
     @property
     def latency(self):
         """``en`` cycles from the column at ``x + 15`` entering to the moments of centre ``x``
-        appearing: one per stage (groups, prefix, bands, weights, chain), 5."""
+        appearing: one per stage (column, groups, prefix, bands, weights, chain), 6."""
         return len(_STAGES)
 
     @property
@@ -212,8 +213,12 @@ class Moments(wiring.Component):
         npix = [len(vs) * 2 - (vs[0] == 0) for _, vs in groups]   # pixels of each group
         vsum = [sum(vs) for _, vs in groups]                      # sum of |v| on one side
 
+        column = Signal(COLUMN, name="in_r", reset_less=True)
+        with m.If(self.en):
+            m.d.sync += column.eq(self.column)
+
         def at(v):   # pixel of the entering column at row offset v
-            return self.column[v + RADIUS]
+            return column[v + RADIUS]
 
         # -- groups: per-group sum and v-weighted sum of the entering column -------------------
         p, q = [], []

@@ -121,7 +121,7 @@ def test_moments_valid_tags():
 
 def test_moments_latency():
     dut = Moments(OrbConfig())
-    assert (dut.latency, dut.centre_latency) == (5, R + 5)   # groups, prefix, bands, weights, chain
+    assert (dut.latency, dut.centre_latency) == (6, R + 6)   # column, groups, prefix, bands, weights, chain
     Fragment.get(dut, None)   # elaborates (and so uses) the component
 
 
