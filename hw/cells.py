@@ -234,8 +234,10 @@ class Cells(wiring.Component):
         e_flags = Signal(cells_x, name="emit_flags")
 
         m.d.sync += rdata.eq(Mux(ev_f["rbank"], rports[1].data, rports[0].data))
+        # The flags of the band in emission, one cycle behind: they are final before the band
+        # closes, and the first record reaches the survival test two cycles after ``ev``.
+        m.d.sync += e_flags.eq(flags[ev_f["fbank"]])
         m.d.comb += [
-            e_flags.eq(flags[ev_f["fbank"]]),
             survive.eq(fields["strong"] | ~e_flags.bit_select(cell_of(fields["x"]), 1)),
         ]
         for rp in rports:
