@@ -26,6 +26,13 @@ Sharing, all decided at generation time from the table:
   share one sample register.
 * A point's multiplexer has one input per *distinct* position it takes over the bins, not one
   per bin (at 360 bins: 128 positions for a point at radius 17 to 18.4, 8 at radius 1).
+* Quarter turns (``quarter_turns``): when the table is symmetric under quarter turns (bin
+  ``b + k B/4`` samples bin ``b``'s positions turned ``k`` times, checked exactly at generation
+  time) and this saves multiplexer inputs, a point's multiplexer spans only the ``B/4`` bins of
+  one quadrant, and reads ``turn_r<row>_c<col>``: the window pixel at that position turned by
+  the keypoint's quadrant (``quad``, decoded with the selects), a 4:1 multiplexer shared by
+  every point that reads the position. At B = 32: 2,904 point inputs and 901 turned positions
+  (6,508 multiplexer inputs) instead of 11,564, with the same depth (4:1 then 8:1 = 32:1).
 * The select of a multiplexer numbers its positions in order of their first bin. Points whose
   bins fall into the same groups (same position in the same bins, as for all points when B = 8,
   where every bin has its own position) then need the same select: one decoder serves them
@@ -36,7 +43,7 @@ Sharing, all decided at generation time from the table:
 """
 
 import numpy as np
-from amaranth.hdl import Cat, Module, Signal, unsigned
+from amaranth.hdl import Cat, Module, Mux, Signal, unsigned
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -56,6 +63,37 @@ PAIRS = len(load_pattern())
 def _signed_name(v):
     """Spell an offset for a signal name: -3 -> ``m3``, 5 -> ``p5``."""
     return f"{'m' if v < 0 else 'p'}{abs(v)}"
+
+
+def _quarter_turn(steered):
+    """The quarter turn ``turn(p, k)`` under which the table is symmetric, or None.
+
+    ``steered`` is ``lut(B)`` as (B, 512, 2) offsets. The table is symmetric when B is a
+    multiple of 4 and row ``b + k * B / 4`` is row ``b`` with every offset turned ``k``
+    quarter turns, for every ``b`` and ``k``, in one sense of rotation for all.
+    """
+    bins = len(steered)
+    if bins % 4:
+        return None
+    q = bins // 4
+    for sense in (1, -1):
+        def turn(p, k, sense=sense):
+            x, y = p
+            for _ in range(k % 4):
+                x, y = (-sense * y, sense * x)
+            return (x, y)
+        base = steered[:q].astype(int)
+        ok = True
+        for k in range(1, 4):
+            x, y = base[..., 0], base[..., 1]
+            for _ in range(k):
+                x, y = -sense * y, sense * x
+            if not np.array_equal(np.stack([x, y], -1), steered[k * q:(k + 1) * q]):
+                ok = False
+                break
+        if ok:
+            return turn
+    return None
 
 
 class Brief(wiring.Component):
@@ -141,23 +179,44 @@ class Brief(wiring.Component):
         self._pairs = [(index[tuple(flat[2 * k])], index[tuple(flat[2 * k + 1])])
                        for k in range(PAIRS)]
 
-        decoders = {}                                        # bin labels -> decoder number
-        self._points = []                                    # (x, y, decoder, positions)
-        for i in firsts:
-            positions, labels = [], []
-            for b in range(bins):
-                dx, dy = (int(v) for v in steered[b, i])
-                if (dx, dy) not in positions:
-                    positions.append((dx, dy))
-                labels.append(positions.index((dx, dy)))
-            decoder = decoders.setdefault(tuple(labels), len(decoders))
-            x, y = (int(v) for v in flat[i])
-            self._points.append((x, y, decoder, positions))
-        self._decoders = list(decoders)
+        # Quarter turns: when bin b + k*B/4 samples the positions of bin b turned by k quarter
+        # turns (exact in integers, checked here), the multiplexers can cover the bins of one
+        # quadrant over the window turned by the keypoint's quadrant (4:1 multiplexers shared
+        # by all points that read a position).
+        # They do so only where that makes fewer multiplexer inputs in all (at B = 32, 6,508
+        # instead of 11,564; at B = 8, where each point has one position per bin, it does not).
+        def points(span):
+            decoders, out = {}, []                           # bin labels -> decoder number
+            for i in firsts:
+                positions, labels = [], []
+                for b in range(span):
+                    dx, dy = (int(v) for v in steered[b, i])
+                    if (dx, dy) not in positions:
+                        positions.append((dx, dy))
+                    labels.append(positions.index((dx, dy)))
+                decoder = decoders.setdefault(tuple(labels), len(decoders))
+                x, y = (int(v) for v in flat[i])
+                out.append((x, y, decoder, positions))       # (x, y, decoder, positions)
+            turned = sorted({p for *_, positions in out for p in positions})
+            return out, list(decoders), turned
+
+        self._turn = _quarter_turn(steered)
+        self._span = bins
+        self._points, self._decoders, self._turned = points(bins)
+        if self._turn is not None:
+            quarter = points(bins // 4)
+            if (sum(len(p[3]) for p in quarter[0]) + 4 * len(quarter[2])
+                    < sum(len(p[3]) for p in self._points)):
+                self._span = bins // 4
+                self._points, self._decoders, self._turned = quarter
+            else:
+                self._turn = None
 
         # The window keeps, in each row, the columns from the leftmost sampled one to the
         # entering one (+REACH): the shift chain must pass every pixel through them.
-        used = {p for *_, positions in self._points for p in positions}
+        used = set(self._turned)
+        if self._turn is not None:
+            used = {self._turn(p, k) for p in self._turned for k in range(4)}
         assert all(max(abs(dx), abs(dy)) <= model.REACH for dx, dy in used)
         self._window = {}
         for dy in range(-model.REACH, model.REACH + 1):
@@ -191,11 +250,16 @@ class Brief(wiring.Component):
         ``descriptor_bits``, ``tag_bits`` and their sum ``register_bits``; ``comparators``.
         """
         widths = [(len(set(labels)) - 1).bit_length() for labels in self._decoders]
+        if self._turn is not None:
+            widths.append(2)                                 # the quadrant
         window_pixels = sum(model.REACH + 1 - lo for lo in self._window.values())
+        turned = len(self._turned) if self._turn is not None else 0
         counts = {
             "points":          len(self._points),
             "mux_inputs":      sum(len(p[3]) for p in self._points),
             "max_mux_inputs":  max(len(p[3]) for p in self._points),
+            "turned_positions": turned,
+            "turn_mux_inputs": 4 * turned,
             "decoders":        len(self._decoders),
             "comparators":     PAIRS,
             "window_pixels":   window_pixels,
@@ -210,16 +274,26 @@ class Brief(wiring.Component):
                                                           "tag_bits"))
         return counts
 
+    @property
+    def quarter_turns(self):
+        """True when the multiplexers span one quadrant of bins over the window turned by the
+        keypoint's quadrant: the table has quarter-turn symmetry (B a multiple of 4; every such
+        B tried but 360) and this makes fewer multiplexer inputs (B >= 12)."""
+        return self._turn is not None
+
     def positions(self, b):
         """Return the window offsets ``(dx, dy)`` the 512 pattern points sample in bin ``b``,
         shape (256, 4) like a row of :func:`orbacc.model.brief.lut`, as the wiring selects them
-        (decoder label of ``b``, then that input of each point's multiplexer)."""
+        (decoder label of ``b``, then that input of each point's multiplexer, then the quarter
+        turn of ``b``'s quadrant)."""
+        k, j = divmod(b, self._span)
         out = []
         for n1, n2 in self._pairs:
             row = []
             for n in (n1, n2):
                 _, _, decoder, positions = self._points[n]
-                row.extend(positions[self._decoders[decoder][b]])
+                pos = positions[self._decoders[decoder][j]]
+                row.extend(self._turn(pos, k) if self._turn is not None else pos)
             out.append(row)
         return np.array(out, dtype=np.int8)
 
@@ -234,10 +308,27 @@ class Brief(wiring.Component):
                for dy, lo in self._window.items() for dx in range(lo, r + 1)}
         sels = [Signal(range(len(set(labels))), name=f"sel{d}", reset_less=True)
                 for d, labels in enumerate(self._decoders)]
+        span = self._span
+        span_bits = span.bit_length() - 1
+        # Bins as the i_bin bits spell them: no decode logic (no out-of-range values either).
+        plain_bits = bins == 1 << bin_bits and span == 1 << span_bits
         samples = [Signal(PIXEL_BITS, name=f"pt{n}_x{_signed_name(x)}_y{_signed_name(y)}",
                           reset_less=True)
                    for n, (x, y, _, _) in enumerate(self._points)]
         tags = Signal(self.latency)
+
+        # The window turned by the keypoint's quadrant, at the positions the multiplexers read.
+        quad = Signal(2, name="quad", reset_less=True)
+        source = win
+        if self._turn is not None:
+            source = {}
+            for pos in self._turned:
+                dx, dy = pos
+                turned = Signal(PIXEL_BITS, name=f"turn_r{dy + r:02d}_c{dx + r:02d}")
+                w = [win[self._turn(pos, k)] for k in range(4)]
+                m.d.comb += turned.eq(Mux(quad[1], Mux(quad[0], w[3], w[2]),
+                                          Mux(quad[0], w[1], w[0])))
+                source[pos] = turned
 
         with m.If(self.en):
             # -- window: column enters at dx = +REACH, every pixel moves one column left ------
@@ -250,27 +341,37 @@ class Brief(wiring.Component):
                 count = len(set(labels))
                 if count == 1:
                     continue
-                if list(labels) == list(range(bins)) and bins == 1 << bin_bits:
-                    m.d.sync += sel.eq(self.i_bin)       # every bin its own position
+                if list(labels) == list(range(span)) and plain_bits:
+                    m.d.sync += sel.eq(self.i_bin[:span_bits])  # every bin its own position
                     continue
                 with m.Switch(self.i_bin):
                     for j in range(1, count):
-                        with m.Case(*[b for b in range(bins) if labels[b] == j]):
+                        with m.Case(*[b for b in range(bins) if labels[b % span] == j]):
                             m.d.sync += sel.eq(j)
                     with m.Default():                    # label 0 (bin 0) and out-of-range bins
                         m.d.sync += sel.eq(0)
+            if self._turn is not None:
+                if plain_bits:
+                    m.d.sync += quad.eq(self.i_bin[span_bits:])
+                else:
+                    with m.Switch(self.i_bin):
+                        for k in range(1, 4):
+                            with m.Case(*range(k * span, (k + 1) * span)):
+                                m.d.sync += quad.eq(k)
+                        with m.Default():                # quadrant 0 and out-of-range bins
+                            m.d.sync += quad.eq(0)
 
             # -- sample: per distinct point, a multiplexer over its distinct positions ------------
             for sample, (_, _, decoder, positions) in zip(samples, self._points):
                 if len(positions) == 1:
-                    m.d.sync += sample.eq(win[positions[0]])
+                    m.d.sync += sample.eq(source[positions[0]])
                     continue
                 with m.Switch(sels[decoder]):
                     for j, pos in enumerate(positions[:-1]):
                         with m.Case(j):
-                            m.d.sync += sample.eq(win[pos])
+                            m.d.sync += sample.eq(source[pos])
                     with m.Default():                    # the last position
-                        m.d.sync += sample.eq(win[positions[-1]])
+                        m.d.sync += sample.eq(source[positions[-1]])
 
             # -- compare ------------------------------------------------------------------------
             m.d.sync += self.descriptor.eq(Cat(samples[n1] < samples[n2]

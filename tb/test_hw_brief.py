@@ -150,7 +150,7 @@ def test_out_of_range_bin():
     _check(band, 360, tags, rng, idle=0.0)
 
 
-@pytest.mark.parametrize("bins", [8, 32])
+@pytest.mark.parametrize("bins", [8, 20, 32])
 def test_noise(bins):
     """Uniform noise, and noise of 0, 1, 254, 255 (comparisons at the extremes)."""
     rng = np.random.default_rng(bins)
@@ -169,7 +169,7 @@ def test_constant():
     assert all(d == bytes(PAIRS // 8) for d in got.values())
 
 
-@pytest.mark.parametrize("bins", [4, 5, 8, 12, 32, 64, 90, 360])
+@pytest.mark.parametrize("bins", [4, 5, 8, 12, 16, 20, 32, 64, 90, 360])
 def test_wiring_reproduces_lut(bins):
     """For every bin, the decoder label and multiplexer input chosen are lut(B)'s offsets."""
     dut = Brief(_config(bins))
@@ -187,10 +187,11 @@ def test_wiring_reproduces_lut(bins):
 def test_resources():
     """The counts reported for B = 8, 32, 360 (a change here is a change of the design)."""
     expected = {
-        8:   dict(points=375, mux_inputs=3000, max_mux_inputs=8, decoders=1, select_bits=3,
-                  window_bits=8872, register_bits=12134),
-        32:  dict(points=375, mux_inputs=11564, max_mux_inputs=32, decoders=15, select_bits=69,
-                  window_bits=9640, register_bits=12968),
+        8:   dict(points=375, mux_inputs=3000, max_mux_inputs=8, turned_positions=0,
+                  decoders=1, select_bits=3, window_bits=8872, register_bits=12134),
+        32:  dict(points=375, mux_inputs=2904, max_mux_inputs=8, turned_positions=901,
+                  turn_mux_inputs=3604, decoders=15, select_bits=43, window_bits=9640,
+                  register_bits=12942),
         360: dict(points=375, mux_inputs=28628, max_mux_inputs=128, decoders=174,
                   select_bits=1140, window_bits=9944, register_bits=14343),
     }
@@ -198,6 +199,7 @@ def test_resources():
         dut = Brief(_config(bins))
         assert {k: dut.resources[k] for k in counts} == counts
         assert dut.latency == 3
+        assert dut.quarter_turns == (bins == 32)      # 8: no saving; 360: not symmetric
         dut._MustUse__silence = True
 
 
