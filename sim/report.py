@@ -89,6 +89,44 @@ def recommend(rows, lut, budget=SEED_001["lut"]):
     return choice, slack_choice, front
 
 
+def _monotony(rows, lut):
+    """A sentence on the largest inversion of LUTs against the bin count, if any."""
+    pts = sorted((r["angle_bins"], r[lut]) for r in rows
+                 if isinstance(r.get("angle_bins"), int) and r.get(lut))
+    worst = max(((a, b) for i, a in enumerate(pts) for b in pts[i + 1:] if b[1] < a[1]),
+                key=lambda ab: ab[0][1] / ab[1][1], default=None)
+    if worst is None:
+        return " The LUT count grows with the bin count."
+    (b1, l1), (b2, l2) = worst
+    return (f" The LUT count is not monotonic in the bin count: {b1} bins cost "
+            f"{100 * (l1 / l2 - 1):.0f} % more than {b2} (quarter-turn symmetry of the "
+            "rotation table, used when the bin count is a multiple of 4 and it is exact, "
+            "shares the BRIEF multiplexers; see `hw/brief.py`).")
+
+
+def _ecp5_line(config):
+    """The ECP5 figures of the base configuration, from the synthesis cache only."""
+    from orbacc.sim import synth
+    try:
+        rep = synth.cached_result(config, "ecp5") or synth.cached_result(config, "ecp5",
+                                                                         pnr=False)
+    except synth.SynthError:            # the tools are not installed: no key can be made
+        rep = None
+    if rep is None:
+        return ("ECP5 figures of the base configuration are not in the synthesis cache "
+                "(`orbacc synth --target ecp5` places and routes it); the measured ones and the "
+                "per-stage Fmax are in [synthesis.md](synthesis.md).")
+    fmax = (f"Fmax **{rep['fmax_mhz']:.1f} MHz** after place and route "
+            f"(critical path {rep['critical_path']['delay_ns']:.1f} ns, "
+            f"{rep['critical_path']['logic_steps']} logic steps, from "
+            f"`{rep['critical_path']['from']}` to `{rep['critical_path']['to']}`)"
+            if rep.get("fmax_mhz") else "not placed and routed (no Fmax)")
+    return (f"ECP5 (LFE5UM-85F, Yosys `synth_ecp5` and nextpnr-ecp5, base configuration): "
+            f"{rep['lut4']:,} LUT4 ({100 * rep['lut4'] / 83640:.0f} % of 83,640), "
+            f"{rep['ff']:,} FF, {rep['ebr']} EBR, {rep['dsp']} DSP; {fmax}. Per-stage figures: "
+            "[synthesis.md](synthesis.md).")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m orbacc.sim.report",
                                  description=__doc__.splitlines()[0])
@@ -209,14 +247,11 @@ def write_report(sweep_dir, output, *, ecp5=False, command=None):
                 f"{SEED_001['ff']:,} FF, {SEED_001['dsp']} DSP, 2.1 Mb BRAM. orbacc's core is one "
                 "level; it uses no DSP (shift-add blur, CORDIC)"
                 + (f" and {min(bits) / 1e6:.2f}–{max(bits) / 1e6:.2f} Mb of block RAM (line "
-                   "buffers, band buffers, queues)" if bits else "") + ". The LUT count is not "
-                "monotonic in the bin count (in the measured sweep 30 bins cost 44 % more than "
-                "32, and 18 about as much as 32); why was not analysed here.", ""]
-        out += ["ECP5 (LUT4, EBR, Fmax after nextpnr) and the per-stage Fmax are in "
-                "[synthesis.md](synthesis.md): the default core takes 94 % of an LFE5UM-85F's "
-                "LUT4s and does not finish place and route in 15 minutes here.", ""]
+                   "buffers, band buffers, queues)" if bits else "") + "."
+                + _monotony(rows, lut), ""]
+        out += [_ecp5_line(OrbConfig.from_dict(p["base"])), ""]
         if spent:
-            out += [f"Synthesis time per point (as cached): "
+            out += ["Synthesis time per point (as cached): "
                     + ", ".join(f"{r['angle_bins'] if 'angle_bins' in r else '?'}: "
                                 f"{r['synth_seconds']:.0f} s" for r in rows
                                 if r.get("synth_seconds"))

@@ -97,7 +97,7 @@ from .verilog import write_if_changed
 
 __all__ = ["TARGETS", "DEVICES", "ECP5_FREQ_MHZ", "SEED", "CACHE_VERSION", "SynthError",
            "synthesize", "synthesize_verilog", "summary", "yosys_script", "nextpnr_args",
-           "harness_verilog", "HARNESS",
+           "harness_verilog", "HARNESS", "cached_result",
            "cache_dir_default", "add_arguments", "run"]
 
 #: Synthesis targets.
@@ -750,6 +750,16 @@ def synthesize(config, target, *, cache_dir=None, force=False, log=None, timeout
                               log=log, timeout=timeout, pnr=pnr,
                               _design="core:" + _design_stamp(config),
                               _extra={"config": config.to_dict()})
+
+
+def cached_result(config, target, *, cache_dir=None, pnr=True):
+    """The cached result of :func:`synthesize` for ``config`` and ``target``, or None; runs
+    nothing (a report uses it to quote figures without starting tens of minutes of tools)."""
+    _check_target(target)
+    _check_config(config)
+    pnr = bool(pnr) and target == "ecp5"
+    key = _key(target, "core:" + _design_stamp(config), TOPLEVEL, pnr)
+    return _load(_cache_path(cache_dir, target, key), key)
 
 
 # -- reporting --------------------------------------------------------------------------------
