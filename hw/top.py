@@ -273,7 +273,15 @@ class OrbTop(wiring.Component):
                      brief.i_valid.eq(bin_valid), brief.i_bin.eq(bin_value)]
         rec_bin = delay(bin_value, Brief.LATENCY, "record_bin")
         rx, ry = centre(t["record_stage"], _DESC, _DESC, "record")
-        nx, ny = centre(t["record_stage"] - 1, _DESC, _DESC, "next_record")
+        # The description row of the beat entering the record stage next, kept in a register
+        # that advances with the beat (from stage record_stage - 2): it decides ``stall``, and
+        # so ``en``, and a subtraction less in front of ``en`` is a shorter critical path.
+        nstage = t["record_stage"] - 1
+        assert nstage >= 2
+        n_row = Signal(signed(cfg.y_bits + 2), name="next_record_row",
+                       init=-_DESC)                          # its value for pos_y = 0 (reset)
+        with m.If(en):
+            m.d.sync += n_row.eq(Mux(pos_y[nstage - 1] < h, pos_y[nstage - 1] - _DESC, -1))
         m.d.comb += [
             pending.r_en.eq(en & brief.o_valid),
             cells.w_valid.eq(brief.o_valid), cells.w_x.eq(rx), cells.w_y.eq(ry),
@@ -281,7 +289,7 @@ class OrbTop(wiring.Component):
             cells.w_bin.eq(rec_bin), cells.w_descriptor.eq(brief.descriptor),
             # Flush beats (row ``height``) open no band: the frame's last band stays open
             # until ``frame_done`` closes it, and a stale flush beat can not open one later.
-            cells.n_row.eq(Mux(pos_y[t["record_stage"] - 1] < h, ny, -1)),
+            cells.n_row.eq(n_row),
             cells.frame_done.eq(video.frame_done),
             cells.errors.eq(video.errors),
         ]
