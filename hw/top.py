@@ -234,23 +234,32 @@ class OrbTop(wiring.Component):
 
         # -- keypoints waiting for their description --------------------------------------------
         kp_fields = [cfg.x_bits, cfg.y_bits, sbits, 1]
+        # The queue is a block RAM FIFO followed by a two-entry FIFO in flip-flops (``head``),
+        # so that the comparison of the head with the moments centre, which decides ``tag`` and
+        # the pop, starts at flip-flops rather than at a block RAM's slow output. Together they
+        # hold keypoint_queue_depth entries and their levels add up to the one queue's.
+        assert cfg.keypoint_queue_depth >= 3          # 9 * ceil(width / 2) or bands of records
         m.submodules.keypoints = kq = SyncFIFOBuffered(width=sum(kp_fields),
-                                                       depth=cfg.keypoint_queue_depth)
+                                                       depth=cfg.keypoint_queue_depth - 2)
+        m.submodules.keypoint_head = kh = SyncFIFOBuffered(width=sum(kp_fields), depth=2)
         m.d.comb += [kq.w_en.eq(cells.k_valid),
-                     kq.w_data.eq(Cat(kx[:cfg.x_bits], ky[:cfg.y_bits], nms_score, nms_strong))]
+                     kq.w_data.eq(Cat(kx[:cfg.x_bits], ky[:cfg.y_bits], nms_score, nms_strong)),
+                     kh.w_en.eq(kq.r_rdy), kh.w_data.eq(kq.r_data), kq.r_en.eq(kh.w_rdy)]
         peak_kq = self.status.peak_keypoint_queue
-        with m.If(kq.level > peak_kq):
-            m.d.sync += peak_kq.eq(kq.level)
+        kq_level = Signal(range(cfg.keypoint_queue_depth + 1), name="keypoint_queue_level")
+        m.d.comb += kq_level.eq(kq.level + kh.level)
+        with m.If(kq_level > peak_kq):
+            m.d.sync += peak_kq.eq(kq_level)
         m.d.comb += [self.status.peak_band_records.eq(cells.peak_band),
                      self.status.peak_event_queue.eq(cells.peak_events),
                      self.status.peak_output_queue.eq(cells.peak_output)]
-        head_x = kq.r_data[:cfg.x_bits]
-        head_y = kq.r_data[cfg.x_bits:cfg.x_bits + cfg.y_bits]
-        head_rest = kq.r_data[cfg.x_bits + cfg.y_bits:]
+        head_x = kh.r_data[:cfg.x_bits]
+        head_y = kh.r_data[cfg.x_bits:cfg.x_bits + cfg.y_bits]
+        head_rest = kh.r_data[cfg.x_bits + cfg.y_bits:]
         mx, my = centre(1, model_moments.RADIUS, _DESC, "moments_centre")
         tag = Signal(name="moments_tag")
-        m.d.comb += [tag.eq(en & kq.r_rdy & (mx == head_x) & (my == head_y)),
-                     kq.r_en.eq(tag)]
+        m.d.comb += [tag.eq(en & kh.r_rdy & (mx == head_x) & (my == head_y)),
+                     kh.r_en.eq(tag)]
 
         # -- orientation --------------------------------------------------------------------------
         m.submodules.moments = mom = Moments(cfg)
