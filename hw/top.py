@@ -234,14 +234,15 @@ class OrbTop(wiring.Component):
 
         # -- keypoints waiting for their description --------------------------------------------
         kp_fields = [cfg.x_bits, cfg.y_bits, sbits, 1]
-        # The queue is a block RAM FIFO followed by a two-entry FIFO in flip-flops (``head``),
+        # The queue is a block RAM FIFO followed by a three-entry FIFO in flip-flops (``head``;
+        # three, since Amaranth gives two entries a zero-width address, which lint rejects),
         # so that the comparison of the head with the moments centre, which decides ``tag`` and
         # the pop, starts at flip-flops rather than at a block RAM's slow output. Together they
         # hold keypoint_queue_depth entries and their levels add up to the one queue's.
-        assert cfg.keypoint_queue_depth >= 3          # 9 * ceil(width / 2) or bands of records
+        assert cfg.keypoint_queue_depth >= 4          # 9 * ceil(width / 2) or bands of records
         m.submodules.keypoints = kq = SyncFIFOBuffered(width=sum(kp_fields),
-                                                       depth=cfg.keypoint_queue_depth - 2)
-        m.submodules.keypoint_head = kh = SyncFIFOBuffered(width=sum(kp_fields), depth=2)
+                                                       depth=cfg.keypoint_queue_depth - 3)
+        m.submodules.keypoint_head = kh = SyncFIFOBuffered(width=sum(kp_fields), depth=3)
         m.d.comb += [kq.w_en.eq(cells.k_valid),
                      kq.w_data.eq(Cat(kx[:cfg.x_bits], ky[:cfg.y_bits], nms_score, nms_strong)),
                      kh.w_en.eq(kq.r_rdy), kh.w_data.eq(kq.r_data), kq.r_en.eq(kh.w_rdy)]
