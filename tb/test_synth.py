@@ -364,8 +364,8 @@ def test_summary_format():
 def test_full_core_default(target):
     """The default core at 640x480, 2.5 minutes per target (then cached in the user's cache).
 
-    ECP5 without place and route: the default core fills 94 % of the LUT4s of the ECP5-85 and
-    nextpnr does not finish placing it in 15 minutes (docs/synthesis.md).
+    ECP5 without place and route, which takes 40 minutes for the default core (measured with
+    ``orbacc synth --target ecp5``; docs/synthesis.md).
     """
     r = synth.synthesize(OrbConfig(), target, pnr=False)
     assert r["config"] == OrbConfig().to_dict()
