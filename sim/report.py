@@ -110,8 +110,8 @@ def _ecp5_line(config):
     try:
         rep = synth.cached_result(config, "ecp5") or synth.cached_result(config, "ecp5",
                                                                          pnr=False)
-    except synth.SynthError:            # the tools are not installed: no key can be made
-        rep = None
+    except (synth.SynthError, ValueError, TypeError):
+        rep = None                      # no tools (no key can be made), or no core to build
     if rep is None:
         return ("ECP5 figures of the base configuration are not in the synthesis cache "
                 "(`orbacc synth --target ecp5` places and routes it); the measured ones and the "

@@ -748,8 +748,13 @@ def synthesize(config, target, *, cache_dir=None, force=False, log=None, timeout
 
     return synthesize_verilog(text, TOPLEVEL, target, cache_dir=cache_dir, force=force,
                               log=log, timeout=timeout, pnr=pnr,
-                              _design="core:" + _design_stamp(config),
+                              _design=_core_design(config),
                               _extra={"config": config.to_dict()})
+
+
+def _core_design(config):
+    """The design part of the cache key of the core of ``config`` (:func:`synthesize`)."""
+    return "core:" + _design_stamp(config)
 
 
 def cached_result(config, target, *, cache_dir=None, pnr=True):
@@ -758,7 +763,7 @@ def cached_result(config, target, *, cache_dir=None, pnr=True):
     _check_target(target)
     _check_config(config)
     pnr = bool(pnr) and target == "ecp5"
-    key = _key(target, "core:" + _design_stamp(config), TOPLEVEL, pnr)
+    key = _key(target, _core_design(config), TOPLEVEL, pnr)
     return _load(_cache_path(cache_dir, target, key), key)
 
 
