@@ -6,7 +6,7 @@ it in a build folder of its own, streams frames back to back through it with the
 returns the output beats of each frame with the run's measurements. :func:`run_core` does it
 for one frame and decodes the beats into :class:`orbacc.model.Features`, like
 :func:`orbacc.model.extract`. :func:`register` adds the backends ``verilator`` and ``icarus``
-to ``orbacc detect``.
+to ``orbacc detect``, ``orbacc cycles`` and ``orbacc.model.ORB``.
 
 Build folders. Without ``build_dir``, a run builds in ``<cache>/core-<sim>-<key>``, ``key`` a
 hash of the configuration; the cache is ``$ORBACC_CACHE``, else ``$XDG_CACHE_HOME/orbacc``,
@@ -542,8 +542,10 @@ def _extras(features):
 
 
 def register():
-    """Register the backends ``verilator`` and ``icarus`` of ``orbacc detect`` and
-    ``orbacc cycles``."""
+    """Register the backends ``verilator`` and ``icarus`` of ``orbacc detect``,
+    ``orbacc cycles`` and ``orbacc.model.ORB``."""
+    from orbacc.model import orb
+
     from . import cli
 
     for sim, text in (
@@ -551,3 +553,4 @@ def register():
             ("icarus", "generated core in cocotb on Icarus Verilog (slow: small frames)")):
         cli.register_backend(sim, _cli_runner(sim), text, _extras)
         cli.register_cycle_backend(sim, _cli_cycles(sim), text)
+        orb.register_backend(sim, lambda image, config, sim=sim: run_core(image, config, sim))
