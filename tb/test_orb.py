@@ -248,3 +248,72 @@ def test_verilator_gives_the_models_keypoints(camera):
     assert len(want_kps) >= 100
     assert _records(got_kps) == _records(want_kps)
     assert np.array_equal(got, want)
+
+
+# -- matching ---------------------------------------------------------------------------------
+
+def _hamming_matrix(a, b):
+    """Independent oracle: Hamming distances by unpacking bits in numpy."""
+    return np.unpackbits(a[:, None, :] ^ b[None, :, :], axis=2).sum(axis=2)
+
+
+@pytest.fixture(scope="module")
+def noisy_pairs():
+    """200 random descriptors and a shuffled copy with 0..3 bits flipped in each."""
+    rng = np.random.default_rng(7)
+    query = rng.integers(0, 256, (200, 32), dtype=np.uint8)
+    perm = rng.permutation(200)
+    train = query[perm].copy()
+    for row in range(200):
+        for bit in rng.choice(256, rng.integers(0, 4), replace=False):
+            train[row, bit // 8] ^= np.uint8(1 << (bit % 8))
+    truth = np.empty(200, np.int64)
+    truth[perm] = np.arange(200)                 # query i is train truth[i]
+    return query, train, truth
+
+
+def test_cross_check_is_mutual_nearest(noisy_pairs):
+    from orbacc.model import matching
+    query, train, truth = noisy_pairs
+    extra = np.random.default_rng(8).integers(0, 256, (50, 32), dtype=np.uint8)
+    query = np.vstack([query, extra])           # 50 queries without a partner
+    dist = _hamming_matrix(query, train)
+    mutual = [(i, int(dist[i].argmin())) for i in range(len(query))
+              if dist[:, dist[i].argmin()].argmin() == i]
+    got = [(m.queryIdx, m.trainIdx) for m in matching.match_cross_check(query, train)]
+    assert got == mutual
+    assert all(truth[i] == j for i, j in got if i < 200)
+
+
+def test_ratio_test_matches_numpy(noisy_pairs):
+    from orbacc.model import matching
+    query, train, _ = noisy_pairs
+    rng = np.random.default_rng(9)
+    query = query ^ rng.integers(0, 256, query.shape, dtype=np.uint8) * (rng.random(query.shape) < 0.3)
+    dist = np.sort(_hamming_matrix(query, train), axis=1)
+    want = [i for i in range(len(query)) if dist[i, 0] < 0.8 * dist[i, 1]]
+    got = matching.match_ratio(query, train, 0.8)
+    assert [m.queryIdx for m in got] == want
+    assert len(matching.match_ratio(query, train, None)) == len(query)
+    idx, first, second = matching.knn(query, train)
+    assert np.array_equal(first, dist[:, 0]) and np.array_equal(second, dist[:, 1])
+
+
+def test_lsh_finds_close_pairs(noisy_pairs):
+    from orbacc.model import matching
+    query, train, truth = noisy_pairs
+    got = matching.match_lsh(query, train, ratio=0.8)
+    assert len(got) >= 180
+    assert all(truth[m.queryIdx] == m.trainIdx for m in got)
+
+
+def test_matching_input_rules():
+    from orbacc.model import matching
+    d = np.zeros((3, 32), np.uint8)
+    assert matching.match_cross_check(d[:0], d) == [] and matching.match_lsh(d, d[:0]) == []
+    assert len(matching.match_ratio(d, d[:1], None)) == 3          # one neighbour only
+    assert matching.match_ratio(d, d[:1], 0.8) == []
+    with pytest.raises(ValueError, match="uint8"):
+        matching.match_cross_check(d.astype(np.float32), d)
+    with pytest.raises(ValueError, match="float32"):
+        matching.match_ratio(d, d, 0.8, norm=cv2.NORM_L2)
