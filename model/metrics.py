@@ -592,8 +592,11 @@ def reference_agreement(image, config):
       ``360 b / B``) is within ``180 / B`` degrees (inclusive, on the circle) of the reference's
       continuous angle. Not exactly 1: a direction closer than the CORDIC tolerance to a bin
       edge may fall into the neighbouring bin (``cordic`` module notes);
-    * ``angle_within_tolerance``: the same with the bound ``180 / B + cordic.tolerance(config,
-      m10, m01)`` per keypoint, 1.0 by the CORDIC's documented bound;
+    * ``angle_within_tolerance``: the same against the exact angle
+      (:func:`orbacc.model.reference.exact_angles`; the reference's angle is ``cv2.ORB``'s
+      ``fastAtan2``, up to 0.01 degree from it) with the bound ``180 / B +
+      cordic.tolerance(config, m10, m01)`` per keypoint, 1.0 by the CORDIC's documented bound,
+      which is on the exact angle;
     * ``angle_max_error``: largest such circular difference in degrees (0 if none);
     * ``mean_hamming``: mean Hamming distance between the model's and the reference's
       descriptors of the common keypoints (bits; ``nan`` if none);
@@ -625,9 +628,11 @@ def reference_agreement(image, config):
     diff = np.abs((fm.angle[im] - fr.angle[ir] + 180.0) % 360.0 - 180.0)
     m10, m01 = moments.moments(img, fm.y[im], fm.x[im])
     bound = 180.0 / bins + cordic.tolerance(config, m10, m01)
+    exact = np.degrees(np.arctan2(m01, m10)) % 360.0      # reference.exact_angles, as moments
+    exact_diff = np.abs((fm.angle[im] - exact + 180.0) % 360.0 - 180.0)
     return {"precision": ratio(c, m), "recall": ratio(c, r), "jaccard": ratio(c, m + r - c),
             "angle_within_half_bin": ratio(int((diff <= 180.0 / bins).sum()), c),
-            "angle_within_tolerance": ratio(int((diff <= bound).sum()), c),
+            "angle_within_tolerance": ratio(int((exact_diff <= bound).sum()), c),
             "angle_max_error": float(diff.max()) if c else 0.0,
             "mean_hamming": float(np.bitwise_count(fm.descriptors[im] ^ fr.descriptors[ir])
                                   .sum(axis=1).mean()) if c else math.nan,

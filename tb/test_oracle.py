@@ -2,16 +2,19 @@
 
 * FAST + NMS (``cell_size=0``) against ``cv2.FastFeatureDetector`` (FAST-9) on real photographs,
   and FAST-9..12 against a brute-force numpy statement of the segment test.
-* Reference angles against ``cv2.ORB`` (within 0.05 degrees).
+* Reference angles against ``cv2.ORB``: equal, as the float32 ``KeyPoint.angle`` values.
 * Reference descriptors against ``cv2.ORB`` bit for bit; the integer blur against
-  ``cv2.GaussianBlur``.
-* Bit-exact model: CORDIC bins against the rounded reference angle (up to the documented
+  ``cv2.GaussianBlur``; the whole float reference (``gaussian="float"``, ``angle_bins=None``)
+  against ``cv2.ORB`` end to end (keypoints, angles, every descriptor bit), also on more
+  photographs and on crops, mirror images and rotations of them.
+* Bit-exact model: CORDIC bins against the rounded exact angle (up to the documented
   tolerance at bin edges) and LUT descriptors against ``cv2.ORB.compute`` at the bins' angles.
 * The dual-threshold cell rule and band buffer against a plain loop written from the
   ``cells.py`` docstring (hypothesis, and end to end against OpenCV's FAST).
 
 Photographs: scikit-image's camera, astronaut, brick, coffee and rocket (colour ones converted
-with ``cv2.cvtColor(RGB2GRAY)``), at FAST thresholds 7, 20 and 40.
+with ``cv2.cvtColor(RGB2GRAY)``), at FAST thresholds 7, 20 and 40; the end-to-end test of the
+reference adds :data:`VARIANTS`.
 """
 
 import functools
@@ -30,7 +33,6 @@ from orbacc.model import brief, cells, cordic, fast, gaussian, moments, nms, ref
 IMAGES = ("camera", "astronaut", "brick", "coffee", "rocket")
 THRESHOLDS = (7, 20, 40)
 BORDER = 31                       # the configuration default and ORB's edgeThreshold
-MAX_ANGLE_ERROR = 0.05            # degrees, reference vs cv2.ORB
 CASES = [(name, t) for name in IMAGES for t in THRESHOLDS]
 CASE_IDS = [f"{name}-t{t}" for name, t in CASES]
 
@@ -42,7 +44,7 @@ def photo(name):
     """Grey uint8 photograph, read-only."""
     img = getattr(skimage.data, name)()
     if img.ndim == 3:
-        img = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+        img = cv2.cvtColor(img[..., :3], cv2.COLOR_RGB2GRAY)
     img = np.ascontiguousarray(img, np.uint8)
     img.setflags(write=False)
     return img
@@ -290,8 +292,12 @@ def test_reference_angles_match_orb(photos, name, t):
     x, y, angle, _ = cv_orb(name, t)
     ours = reference.angles(photos[name], y, x)
     assert ((ours >= 0) & (ours < 360)).all()
-    err = circular_diff(ours, angle)
-    assert err.max() <= MAX_ANGLE_ERROR, f"max |angle - ORB| = {err.max():.4f} deg"
+    wrong = int((ours != angle).sum())
+    assert wrong == 0, f"{wrong} of {len(ours)} angles differ from cv2.ORB's"
+    # The exact angle is within 0.01 degree of ORB's, and not equal to it.
+    exact = reference.exact_angles(photos[name], y, x)
+    assert circular_diff(exact, angle).max() < 0.01
+    assert (np.float32(exact) != angle).mean() > 0.5
 
 
 # -- c. reference descriptors and blur --------------------------------------------------------
@@ -332,25 +338,78 @@ def test_reference_descriptors_on_integer_blur(photos, name, t):
     np.testing.assert_array_equal(got, expected)
 
 
-@pytest.mark.parametrize("name,t", CASES, ids=CASE_IDS)
-def test_reference_extract_matches_orb(photos, name, t):
-    """The whole float reference (FAST, NMS, border, angle, float blur) against cv2.ORB."""
-    img = photos[name]
+def _rotated(img, degrees):
+    """``img`` turned by ``degrees`` about its centre (bilinear), cropped to the inscribed
+    rectangle of the same aspect, so that no padding enters the frame."""
+    h, w = img.shape
+    turn = cv2.getRotationMatrix2D(((w - 1) / 2, (h - 1) / 2), degrees, 1.0)
+    out = cv2.warpAffine(img, turn, (w, h), flags=cv2.INTER_LINEAR)
+    c, s = abs(math.cos(math.radians(degrees))), abs(math.sin(math.radians(degrees)))
+    k = 1.0 / (c + s * max(w / h, h / w))
+    ch, cw = int(h * k) - 2, int(w * k) - 2
+    return out[(h - ch) // 2:(h - ch) // 2 + ch, (w - cw) // 2:(w - cw) // 2 + cw]
+
+
+#: More photographs for the end-to-end test of the reference: name -> (image, FAST threshold).
+#: Other scikit-image photographs, and crops (at odd offsets and sizes), mirror images, quarter
+#: turns and free rotations of them, which put the moments in every quadrant: 36,544
+#: keypoints (28,086 in the cases of :data:`CASES`). The exact atan2 angle (the reference
+#: before it followed ``cv2.fastAtan2``) gives other descriptors than cv2.ORB on 1.1 to 3.2 %
+#: of the keypoints of every case of either set (measured on OpenCV 5.1).
+VARIANTS = {
+    "chelsea-t7": (lambda: photo("chelsea"), 7),
+    "coins-t20": (lambda: photo("coins"), 20),
+    "moon-t7": (lambda: photo("moon"), 7),
+    "page-t20": (lambda: photo("page"), 20),
+    "text-t7": (lambda: photo("text"), 7),
+    "logo-t7": (lambda: photo("logo"), 7),
+    "immunohistochemistry-t20": (lambda: photo("immunohistochemistry"), 20),
+    "grass-crop-t20": (lambda: photo("grass")[37:290, 101:400], 20),
+    "gravel-crop-t40": (lambda: photo("gravel")[5:505, 11:300], 40),
+    "hubble-crop-t7": (lambda: photo("hubble_deep_field")[201:601, 333:900], 7),
+    "camera-quarter-turn-t7": (lambda: np.rot90(photo("camera")), 7),
+    "astronaut-mirror-t7": (lambda: photo("astronaut")[:, ::-1], 7),
+    "coffee-flip-crop-t20": (lambda: photo("coffee")[::-1, 50:451], 20),
+    "rocket-half-turn-t20": (lambda: np.rot90(photo("rocket"), 2), 20),
+    "brick-transposed-t7": (lambda: photo("brick").T, 7),
+    "camera-rot30-t20": (lambda: _rotated(photo("camera"), 30), 20),
+    "chelsea-rot-47-t7": (lambda: _rotated(photo("chelsea"), -47), 7),
+    "coins-rot200-crop-t7": (lambda: _rotated(photo("coins"), 200)[10:, 3:], 7),
+}
+
+
+def _extract_case(case):
+    """(image, threshold) of a case of :data:`CASES` or :data:`VARIANTS`."""
+    if case in VARIANTS:
+        make, t = VARIANTS[case]
+        return np.ascontiguousarray(make()), t
+    name, t = CASES[CASE_IDS.index(case)]
+    return photo(name), t
+
+
+@pytest.mark.parametrize("case", CASE_IDS + list(VARIANTS))
+def test_reference_extract_matches_orb(case):
+    """The whole float reference (FAST, NMS, border, angle, float blur) equals cv2.ORB: the same
+    keypoints, the same angles (float32, as cv2 reports them) and every descriptor bit."""
+    img, t = _extract_case(case)
     ref = reference.extract(img, plain_config(img, t, gaussian="float", angle_bins=None))
-    x, y, angle, des = cv_orb(name, t)
+    # nfeatures above the keypoint count: ORB keeps every keypoint, as the reference does.
+    orb = cv2.ORB_create(nfeatures=10 ** 6, nlevels=1, scoreType=cv2.ORB_FAST_SCORE,
+                         fastThreshold=t, edgeThreshold=BORDER, patchSize=31)
+    kps, des = orb.detectAndCompute(img, None)
+    assert len(kps) > 40 and all(kp.octave == 0 for kp in kps)
+    xy = np.array([kp.pt for kp in kps])
+    assert np.array_equal(xy, np.rint(xy))
     index = {(int(a), int(b)): i for i, (a, b) in enumerate(zip(ref.x, ref.y))}
-    assert all((int(a), int(b)) in index for a, b in zip(x, y)), "ORB keypoint missing"
-    if len(ref) < 5000:       # ORB retains at most ~nfeatures; below that the sets are equal
-        assert len(ref) == len(x)
-    idx = np.array([index[(int(a), int(b))] for a, b in zip(x, y)])
-    assert circular_diff(ref.angle[idx], angle).max() <= MAX_ANGLE_ERROR
-    # The float64 atan2 angle differs from ORB's fastAtan2 by ~0.01 degree, which moves a
-    # rounded steered point now and then; wherever both angles steer the pattern to the same
-    # points the descriptors must be equal, and that must be nearly everywhere.
-    same = (brief.steer(ref.angle[idx]) == brief.steer(angle)).all(axis=(1, 2))
-    assert same.mean() > 0.8          # measured 0.86..0.90 on these photographs
-    assert np.unpackbits(ref.descriptors[idx] ^ des).mean() < 0.002
-    np.testing.assert_array_equal(ref.descriptors[idx][same], des[same])
+    assert len(index) == len(ref) == len(kps)
+    assert all((int(a), int(b)) in index for a, b in xy), "ORB keypoint missing"
+    idx = np.array([index[(int(a), int(b))] for a, b in xy])
+    angle = np.array([kp.angle for kp in kps], np.float64)         # float32 values, exactly
+    wrong_angles = int((ref.angle[idx] != angle).sum())
+    assert wrong_angles == 0, f"{wrong_angles} of {len(kps)} angles differ from cv2.ORB's"
+    wrong = int((ref.descriptors[idx] != des).any(axis=1).sum())
+    assert wrong == 0, f"{wrong} of {len(kps)} descriptors differ from cv2.ORB's"
+    np.testing.assert_array_equal(ref.descriptors[idx], des)
     assert (ref.angle_bin == -1).all()
 
 
@@ -361,14 +420,15 @@ BIN_COUNTS = (8, 12, 32, 90, 360)
 
 @functools.cache
 def binned(bins):
-    """Per (image, t): extract() output, the float reference angle, moments and tolerance."""
+    """Per (image, t): extract() output, the exact (atan2) angle, moments and tolerance."""
     out = []
     for name, t in CASES:
         img = photo(name)
         cfg = plain_config(img, t, angle_bins=bins)
         f = extract(img, cfg)
         m10, m01 = moments.moments(img, f.y, f.x)
-        out.append((name, cfg, f, reference.angles(img, f.y, f.x), cordic.tolerance(cfg, m10, m01)))
+        out.append((name, cfg, f, reference.exact_angles(img, f.y, f.x),
+                    cordic.tolerance(cfg, m10, m01)))
     return out
 
 
