@@ -295,9 +295,11 @@ class Cells(wiring.Component):
         with m.If(out.level > self.peak_output):
             m.d.sync += self.peak_output.eq(out.level)
 
+        # The queue's read register has no reset value (a block RAM's output latch), so before
+        # the first beat it is unknown; the port shows zeros while no beat is valid.
         m.d.comb += [
-            self.m_axis.tdata.eq(out.r_data[:records.BEAT_BITS]),
-            self.m_axis.tlast.eq(out.r_data[records.BEAT_BITS]),
+            self.m_axis.tdata.eq(Mux(out.r_rdy, out.r_data[:records.BEAT_BITS], 0)),
+            self.m_axis.tlast.eq(out.r_rdy & out.r_data[records.BEAT_BITS]),
             self.m_axis.tuser.eq(0),
             self.m_axis.tvalid.eq(out.r_rdy),
             out.r_en.eq(self.m_axis.tready),

@@ -41,6 +41,7 @@ class VideoIn(wiring.Component):
       frame, are dropped;
     * a start of frame before the frame is complete (too few lines) sets bit 1; the frame is
       padded and the start-of-frame beat begins the next frame;
+    * ``tlast`` on the start-of-frame beat ends a one-pixel line: a short line (bit 0);
     * other beats outside a frame (before the first start of frame, extra lines after a
       complete frame) are dropped and set bit 2 of the next frame's footer: they are seen only
       after the footer of the frame before them has gone.
@@ -72,7 +73,8 @@ class VideoIn(wiring.Component):
         Error flags of the current frame (``orbacc.model.records.ERRORS``), cleared by
         ``frame_done``'s next cycle.
     threshold_high, threshold_low : In(8)
-        Run-time thresholds, sampled with the start-of-frame beat.
+        Run-time thresholds, sampled in the cycle the start-of-frame beat is accepted (also
+        when that beat is an early start, held while the frame before it is padded).
     t_high, t_low : Out(8)
         The thresholds of the current frame (``t_low`` is ``t_high`` without cells).
     """
@@ -122,6 +124,11 @@ class VideoIn(wiring.Component):
         # here while the current frame is padded, then starts the next frame.
         held = Signal(name="held_sof")
         held_pixel = Signal.like(self.pixel, name="held_pixel")
+        held_tlast = Signal(name="held_tlast")
+        # The thresholds belong to the start-of-frame beat: they are sampled when it is
+        # accepted, even when the frame before it is still being padded.
+        held_t_high = Signal(8, name="held_t_high")
+        held_t_low = Signal(8, name="held_t_low")
         # Set when a broken line ended the frame early: the rest of that frame's beats, up to
         # the next start of frame, are dropped without flagging the next frame.
         discard = Signal(name="discard")
@@ -130,13 +137,19 @@ class VideoIn(wiring.Component):
         m.d.comb += [beat.eq(axis.tvalid & axis.tready), self.pixel.eq(axis.tdata),
                      last_x.eq(x == w - 1), last_pixel.eq(last_x & (y == h - 1))]
 
-        def start_frame(pixel):
+        def start_frame(pixel, tlast, t_high, t_low):
             m.d.comb += [self.en.eq(1), self.sof.eq(1), self.x.eq(0), self.y.eq(0),
                          self.pixel.eq(pixel)]
-            m.d.sync += [x.eq(1 % w), y.eq(int(w == 1)),
-                         self.t_high.eq(self.threshold_high),
-                         self.t_low.eq(self.threshold_low if cfg.cell_size
-                                       else self.threshold_high)]
+            m.d.sync += [x.eq(1), y.eq(0), self.t_high.eq(t_high),
+                         self.t_low.eq(t_low if cfg.cell_size else t_high)]
+            # width >= 64, so tlast on the start-of-frame beat ends a one-pixel line: a short
+            # line, handled as any other (padded, the rest dropped up to the next start).
+            with m.If(tlast):
+                m.d.sync += [self.errors[0].eq(1), discard.eq(1)]
+                m.next = "Pad"
+            with m.Else():
+                m.d.sync += discard.eq(0)
+                m.next = "Frame"
 
         def advance():
             with m.If(last_x):
@@ -152,17 +165,15 @@ class VideoIn(wiring.Component):
             with m.State("Wait"):
                 with m.If(held):
                     with m.If(~self.stall):
-                        start_frame(held_pixel)
+                        start_frame(held_pixel, held_tlast, held_t_high, held_t_low)
                         m.d.sync += held.eq(0)
-                        m.next = "Frame"
                 with m.Else():
                     # Beats before a start of frame are dropped and flagged.
                     m.d.comb += axis.tready.eq(~self.stall)
                     with m.If(beat):
                         with m.If(axis.tuser[0]):
-                            start_frame(axis.tdata)
-                            m.d.sync += discard.eq(0)
-                            m.next = "Frame"
+                            start_frame(axis.tdata, axis.tlast, self.threshold_high,
+                                        self.threshold_low)
                         with m.Elif(~discard):
                             m.d.sync += self.errors[2].eq(1)
             with m.State("Frame"):
@@ -171,7 +182,10 @@ class VideoIn(wiring.Component):
                     with m.If(axis.tuser[0]):
                         # Early start of frame (too few lines, or a short frame): keep it for
                         # the next frame and pad this one.
-                        m.d.sync += [self.errors[1].eq(1), held.eq(1), held_pixel.eq(axis.tdata)]
+                        m.d.sync += [self.errors[1].eq(1), held.eq(1), held_pixel.eq(axis.tdata),
+                                     held_tlast.eq(axis.tlast),
+                                     held_t_high.eq(self.threshold_high),
+                                     held_t_low.eq(self.threshold_low)]
                         m.next = "Pad"
                     with m.Else():
                         m.d.comb += self.en.eq(1)

@@ -288,7 +288,7 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
     frame_index = 0                                  # frame being received by the core
 
     # -- state (all reset to zero, as the RTL's) ------------------------------------------------
-    state, x, y, count, held = "Wait", 0, 0, 0, False
+    state, x, y, count, held, held_tlast = "Wait", 0, 0, 0, False, False
     pos = collections.deque([(0, 0, -1)] * (W + 1), maxlen=W + 1)   # (x, y, frame) per stage
     open_valid, open_band, open_frame, open_bank_bit = False, 0, -1, 0
     busy, base = [False, False], 0
@@ -367,14 +367,15 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
             pos.appendleft((beat_pos[0], beat_pos[1], frame_index))
         # Video.
         if state == "Wait":
+            # A start-of-frame beat with tlast ends a one-pixel line (width >= 64): pad.
             if held:
                 if not stall:
-                    held, state, x, y = False, "Frame", 1 % w, int(w == 1)
+                    held, state, x, y = False, "Pad" if held_tlast else "Frame", 1, 0
             elif accept and tuser:
-                state, x, y = "Frame", 1 % w, int(w == 1)
+                state, x, y = "Pad" if tlast else "Frame", 1, 0
         elif state == "Frame" and accept:
             if tuser:
-                held, state = True, "Pad"
+                held, held_tlast, state = True, bool(tlast), "Pad"
             else:
                 last_x = x == w - 1
                 if last_x and y == h - 1:

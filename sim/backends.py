@@ -140,6 +140,9 @@ def _design_stamp(config):
                     and "__pycache__" not in path.parts):
                 digest.update(path.name.encode())
                 digest.update(path.read_bytes())
+    # The generator's own post-processing of Amaranth's text is part of the design too.
+    for name in ("generator.py", "verilog.py"):
+        digest.update((Path(__file__).parent / name).read_bytes())
     return digest.hexdigest()
 
 

@@ -56,7 +56,7 @@ from orbacc.model import OrbConfig, extract, records
 from orbacc.sim.runner import cocotb_args, write_metrics
 
 __all__ = ["CLOCK_NS", "Beat", "load_frame", "LeanDriver", "LeanMonitor", "AxiDriver",
-           "AxiMonitor", "CoreModel", "Scoreboard", "CoreTB", "CycleDriver"]
+           "AxiMonitor", "CoreModel", "Scoreboard", "UnknownWatch", "CoreTB", "CycleDriver"]
 
 #: Clock period in ns (any value: the core has no timing of its own in simulation).
 CLOCK_NS = 10
@@ -381,6 +381,52 @@ class AxiMonitor(_Monitor):
                 self._emit(word, j == count - 1, cycle)
 
 
+class UnknownWatch:
+    """Records the first ``x`` or ``z`` bit on any output port of the core after reset.
+
+    Every output of ``m_axis`` (``tdata`` too, valid or not) and ``s_axis__tready`` is checked
+    once when the watch starts and then at each of its changes, so the cost is per change,
+    not per cycle. Verilator has no ``x``; there the check passes trivially, and random
+    initial values (``--x-initial unique``) play its part.
+
+    Attributes
+    ----------
+    error : str or None
+        The first port seen unknown, with its value and the cycle.
+    """
+
+    PORTS = ("m_axis__tvalid", "m_axis__tdata", "m_axis__tlast", "m_axis__tuser",
+             "s_axis__tready")
+
+    def __init__(self, dut):
+        self._handles = [getattr(dut, name) for name in self.PORTS]
+        self._tasks = []
+        self.error = None
+
+    def _check(self, handle):
+        value = handle.value
+        if self.error is None and not value.is_resolvable:
+            self.error = (f"{handle._name} is {value} at cycle {_cycle()}: an output must "
+                          f"never be x or z after reset")
+
+    async def _watch(self, handle):
+        while True:
+            self._check(handle)
+            await handle.value_change
+
+    def start(self):
+        """Start watching (call after reset)."""
+        self._tasks = [cocotb.start_soon(self._watch(h)) for h in self._handles]
+
+    def stop(self):
+        """Check once more and stop watching."""
+        for handle in self._handles:
+            self._check(handle)
+        for task in self._tasks:
+            task.cancel()
+        self._tasks = []
+
+
 # -- model and scoreboard ---------------------------------------------------------------------
 
 class CoreModel:
@@ -535,6 +581,7 @@ class CoreTB:
             raise ValueError(f"driver must be 'lean' or 'axi', not {self.kind!r}")
         self.monitor.add_callback(self.received.append)
         self.monitor.add_callback(self.scoreboard.observe)
+        self.unknown = UnknownWatch(dut)
 
     async def reset(self):
         """Start the clock and hold ``rst`` for two cycles with the input idle."""
@@ -551,13 +598,15 @@ class CoreTB:
         dut.rst.value = 0
 
     def start(self):
-        """Start the monitor, then the driver."""
+        """Start the watch of unknown outputs, the monitor, then the driver."""
+        self.unknown.start()
         self.monitor.start()
         self.driver.start()
 
     def stop(self):
         self.driver.stop()
         self.monitor.stop()
+        self.unknown.stop()
 
     def budget(self, valid, ready):
         """Cycles after which the run is declared stuck: three per pixel and four per expected
@@ -627,6 +676,8 @@ async def test_core_frames(dut):
                    "setup_seconds": started - entered - model_seconds,
                    "compared": tb.scoreboard.compared, "footers": tb.scoreboard.footers})
     # Raised rather than asserted: the message is the scoreboard's, without introspection.
+    if tb.unknown.error is not None:
+        raise AssertionError(tb.unknown.error)
     if tb.scoreboard.error is not None:
         raise AssertionError(tb.scoreboard.error)
     if timed_out:
@@ -759,15 +810,20 @@ async def test_core_cycles(dut):
     await ClockCycles(dut.clk, 2)
     dut.rst.value = 0
     driver = CycleDriver(dut, config, beats, valid, ready, int(args["footers"]), limit)
+    unknown = UnknownWatch(dut)
     started = time.perf_counter()
+    unknown.start()
     driver.start()
     await driver.done.wait()
+    unknown.stop()
     seconds = time.perf_counter() - started
     got = driver.timeline
     Path(args["timeline"]).write_text(json.dumps(got.to_dict()))
     write_metrics({"cycles": got.cycles, "seconds": seconds,
                    "cycles_per_second": got.cycles / max(seconds, 1e-9),
                    "model_seconds": model_seconds})
+    if unknown.error is not None:
+        raise AssertionError(unknown.error)
     if driver.stuck:
         raise AssertionError(f"the core stopped: {sum(f for _, f in got.outputs)} of "
                              f"{args['footers']} footers after {limit} cycles")

@@ -4,10 +4,10 @@ import json
 import re
 from pathlib import Path
 
-from amaranth.back import verilog
-
 from orbacc.hw.top import OrbTop, timing
 from orbacc.model import cycles, records
+
+from . import verilog
 
 __all__ = ["TOP_NAME", "verilog_text", "manifest", "write_core"]
 
@@ -16,7 +16,7 @@ TOP_NAME = "orbacc_top"
 
 def verilog_text(config):
     """Return the Verilog of the core (no source locations, so the text is reproducible)."""
-    return verilog.convert(OrbTop(config), name=TOP_NAME, emit_src=False)
+    return verilog.convert(OrbTop(config), TOP_NAME)
 
 
 _PORT = re.compile(r"^\s*(input|output)\s+(?:wire\s+|reg\s+)?(?:\[(\d+):0\]\s*)?(\S+?)\s*;",

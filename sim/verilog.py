@@ -27,7 +27,7 @@ from amaranth.back import verilog
 from amaranth.hdl import Module, Value
 from amaranth.lib import data, wiring
 
-__all__ = ["generate", "write_if_changed", "FlatPorts", "port_name", "escaped_ports", "SV_KEYWORDS"]
+__all__ = ["convert", "generate", "write_if_changed", "FlatPorts", "port_name", "escaped_ports", "SV_KEYWORDS"]
 
 #: Reserved words of IEEE 1800-2017 (Annex B), a superset of those of Verilog-2005.
 SV_KEYWORDS = frozenset("""
@@ -54,6 +54,30 @@ until until_with untyped use uwire var vectored virtual void wait wait_order wan
 weak1 while wildcard wire with within wor xnor xor
 """.split())
 
+#: The register that Yosys's ``write_verilog`` declares in each module to start its
+#: ``always @*`` blocks at time zero: ``reg \$auto$verilog_backend.cc:N:dump_module$K  = 0;``.
+_TRIGGER = re.compile(r"^(\s*)reg (\\\$auto\$verilog_backend\.cc:\d+:dump_module\$\d+ ) = 0;$",
+                      re.MULTILINE)
+
+
+def convert(component, name):
+    """Return the Verilog of ``component`` as module ``name``, as every flow here uses it.
+
+    Amaranth's back end (Yosys ``write_verilog``) emits combinational logic as ``always @*``
+    blocks, which a simulator runs only when something they read changes. So that each runs
+    once at time zero, Yosys reads a register in every block and gives it the declaration
+    initialiser ``= 0``, a change from ``x`` in Verilog-2005. In SystemVerilog (Icarus
+    ``-g2012``, which cocotb uses) a declaration initialiser is applied before time zero and is
+    no event, so a block whose inputs keep their initial values stays ``x``: the cell filter's
+    ``r_en`` did, its band events were not popped, and a band with records was emitted twice.
+    The initialiser is moved into an ``initial`` statement, an event in both languages (Icarus
+    starts its ``always`` processes before its ``initial`` ones; ``tb/test_x_propagation.py``
+    holds every output free of ``x``). Verilator and synthesis read both forms the same way.
+    """
+    text = verilog.convert(component, name=name, emit_src=False)
+    return _TRIGGER.sub(r"\1reg \2;\n\1initial \2 = 1'h0;", text)
+
+
 _MODULE_HEADER = re.compile(r"^module\s+(\S+)\s*\(([^)]*)\);", re.MULTILINE)
 
 
@@ -76,7 +100,7 @@ def generate(component, name, path):
     pathlib.Path
         ``path``.
     """
-    text = verilog.convert(component, name=name, emit_src=False)
+    text = convert(component, name)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     write_if_changed(path, text)
