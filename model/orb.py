@@ -50,7 +50,7 @@ from .distribution import DISTRIBUTIONS, level_budgets, select
 
 __all__ = ["ORB", "BACKENDS", "register_backend", "OrbInputError", "OrbInputWarning",
            "PATCH_SIZE", "DEFAULT_NFEATURES", "levels_of", "scale_factor_of", "level_size",
-           "keypoints_from_features"]
+           "keypoints_from_features", "subset"]
 
 #: ``cv2.ORB``'s patch size: the ``size`` of a level-0 keypoint.
 PATCH_SIZE = 31
@@ -286,7 +286,7 @@ class ORB:
             chosen = select(features.x[idx], features.y[idx], features.level[idx],
                             features.score[idx], budgets, self.distribution, regions)
             idx = idx[chosen]
-        return _subset(features, idx), config
+        return subset(features, idx), config
 
     def detect(self, image, mask=None):
         """Keypoints of ``image`` (list of ``cv2.KeyPoint``)."""
@@ -371,8 +371,9 @@ class ORB:
         return [out_kp[i] for i in np.flatnonzero(kept)], out_desc[kept]
 
 
-def _subset(features, idx):
-    """The records ``idx`` of ``features`` (footer and extra attributes kept)."""
+def subset(features, idx):
+    """The records ``idx`` of :class:`~orbacc.model.Features` (footer and the ``simulation``
+    attribute of RTL runs kept)."""
     out = pipeline.Features(
         x=features.x[idx], y=features.y[idx], score=features.score[idx],
         angle_bin=features.angle_bin[idx], strong=features.strong[idx],

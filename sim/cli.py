@@ -229,6 +229,16 @@ def build_parser():
     _add_config_arguments(swp)
     sweep.add_arguments(swp)
     swp.set_defaults(handler=lambda args: sweep.run(args, _load_config(args)))
+
+    from . import evaluate
+    ev = commands.add_parser(
+        "eval", help="evaluate orbacc as a SLAM front end beside cv2.ORB and SIFT",
+        description="Repeatability, matching precision and recall under homographies and on "
+                    "a stereo pair, and monocular visual odometry on a rendered scene, for "
+                    "orbacc configurations, cv2.ORB and cv2.SIFT side by side (sim/evaluate.py).")
+    _add_config_arguments(ev)
+    evaluate.add_arguments(ev)
+    ev.set_defaults(handler=lambda args: evaluate.run(args, _load_config(args)))
     return parser
 
 

@@ -243,9 +243,9 @@ def test_verilator_gives_the_models_keypoints(camera):
     backends.register()
     image = np.ascontiguousarray(camera[160:288, 128:320])          # 192 x 128
     config = OrbConfig(width=192, height=128)
-    want_kps, want = ORB(config, nfeatures=100).detectAndCompute(image)
-    got_kps, got = ORB(config, backend="verilator", nfeatures=100).detectAndCompute(image)
-    assert len(want_kps) >= 100
+    want_kps, want = ORB(config, nfeatures=60).detectAndCompute(image)
+    got_kps, got = ORB(config, backend="verilator", nfeatures=60).detectAndCompute(image)
+    assert 60 <= len(want_kps) < len(ORB(config, distribution="all").detect(image))
     assert _records(got_kps) == _records(want_kps)
     assert np.array_equal(got, want)
 
