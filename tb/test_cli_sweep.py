@@ -20,12 +20,27 @@ def test_sweep_command_writes_rows_and_plot(tmp_path, capsys):
     # 8 bins steer each descriptor up to 22.5 degrees off: more wrong matches than 64 bins.
     assert float(rows[0]["dg_err_10"]) > float(rows[1]["dg_err_10"])
     assert (out / "error_vs_bins.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (out / "metrics_vs_angle_bins.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     table = capsys.readouterr().out
     assert "angle_bins" in table and "2 points (0 cached, 0 failed)" in table
     # Resumed: nothing is evaluated again.
     assert main(["sweep", "--vary", "angle_bins=8,64", "--images", "skimage:camera",
                  "--thetas", "10", "--workers", "1", "--no-progress", *SMALL, "-o", str(out)]) == 0
     assert "2 points (2 cached, 0 failed)" in capsys.readouterr().out
+
+
+def test_sweep_of_the_gaussian_q_plots_the_descriptor_distance(tmp_path, capsys):
+    """q = 6 quantises OpenCV's kernel coarsely, q = 16 finely: fewer bits differ from cv2.ORB."""
+    out = tmp_path / "g"
+    assert main(["sweep", "--vary", "gaussian=6,16", "--images", "skimage:camera",
+                 "--thetas", "10", "--workers", "1", "--no-progress", *SMALL, "-o", str(out)]) == 0
+    with (out / "sweep.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [r["gaussian"] for r in rows] == ["6", "16"]
+    assert float(rows[0]["desc_dist"]) > 1.0 > 0.1 > float(rows[1]["desc_dist"])
+    assert (out / "metrics_vs_gaussian.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    err = capsys.readouterr().err
+    assert "error_vs_bins.png skipped: angle_bins is not varied" in err
 
 
 @pytest.mark.parametrize("command, message", [
