@@ -1070,6 +1070,14 @@ def _precision_without(doc, name, family):
     return _mean(v)
 
 
+def _pairs_won(doc, a, b, key="trans_err"):
+    """"k of n pairs": VO frame pairs where method a's error is below method b's."""
+    ea = {r["pair"]: r[key] for r in doc["vo"] if r["method"] == a}
+    eb = {r["pair"]: r[key] for r in doc["vo"] if r["method"] == b}
+    common = sorted(set(ea) & set(eb))
+    return f"{sum(ea[k] < eb[k] for k in common)} of {len(common)} pairs"
+
+
 def _discussion(doc, by):
     """The reading of the tables in words, with the run's numbers (the methods it needs must
     all have run; otherwise nothing)."""
@@ -1091,7 +1099,16 @@ def _discussion(doc, by):
     gap = _delta(by, "orbacc", "cv2-orb-1", "precision")
     rest = _delta(by, "orbacc-nocells-topk", "cv2-orb-1", "precision")
     vo_t = _delta(by, "orbacc", "cv2-orb-1", "vo_trans_median")
+    met_vo = all((_delta(by, "orbacc", r, k) or 0) <= 0 for r in ("cv2-orb-1", "cv2-orb")
+                 for k in ("vo_rot_median", "vo_trans_median", "vo_ate"))
     out = [
+        f"In short: the VO error target is {'met' if met_vo else 'not met'} by the default "
+        "configuration against both `cv2.ORB` rows; the matching precision target is not: "
+        f"the default is {_signed(gap)} from `cv2-orb-1` on the photographs, and the "
+        "bit-exact core closest to `cv2.ORB` (no cells, top-K) is "
+        f"{_signed(rest)} (photographs), "
+        f"{d('orbacc-nocells-topk', 'cv2-orb-1', 'stereo_precision')} (stereo) and "
+        f"{d('orbacc-nocells-topk', 'cv2-orb-1', 'vo_precision')} (VO frames) from it.", "",
         "Reading the tables:", "",
         f"- **Precision, one level.** The default `orbacc` is {_signed(gap)} from `cv2-orb-1`. "
         "The cell filter and the octree account for it: switching off the filter changes "
@@ -1110,17 +1127,22 @@ def _discussion(doc, by):
         f"- **Angle bins.** Continuous angles with the float blur change precision by "
         f"{d('orbacc-continuous', 'orbacc', 'precision')} (rotation family "
         f"{d('orbacc-continuous', 'orbacc', 'rotation_precision')}); 64 bins by "
-        f"{d('orbacc-bins64', 'orbacc', 'precision')}; 8 bins lose "
-        f"{d('orbacc-bins8', 'orbacc', 'rotation_precision')} under rotation (a bin is 45°).",
+        f"{d('orbacc-bins64', 'orbacc', 'precision')}; 8 bins change the rotation family's "
+        f"precision by {d('orbacc-bins8', 'orbacc', 'rotation_precision')} (a bin is 45°). "
+        "Bins cost only when the image turns: without rotation coarse bins are steadier "
+        "than fine ones (a small error of the angle rarely changes the bin), so 8 bins "
+        f"change the stereo precision by {d('orbacc-bins8', 'orbacc', 'stereo_precision')} "
+        f"and the VO translation error by {d('orbacc-bins8', 'orbacc', 'vo_trans_median')}°.",
         f"- **FAST score against Harris ranking.** Ranking orbacc's records by Harris instead "
         f"of the FAST score changes precision by {d('orbacc-harris', 'orbacc-topk', 'precision')}"
         f"; inside `cv2.ORB` the same change gives "
         f"{d('cv2-orb-1', 'cv2-orb-1-fast', 'precision')}. The ranking is not a cause on the "
         "photographs; on the stereo pair it is "
         f"({d('orbacc-harris', 'orbacc-topk', 'stereo_precision')} in orbacc, "
-        f"{d('cv2-orb-1', 'cv2-orb-1-fast', 'stereo_precision')} in `cv2.ORB`), with the "
-        f"bins ({d('orbacc-cv2like', 'orbacc-nocells-topk', 'stereo_precision')}) the rest of "
-        f"the stereo gap of `orbacc-nocells-topk` "
+        f"{d('cv2-orb-1', 'cv2-orb-1-fast', 'stereo_precision')} in `cv2.ORB`) and, with "
+        "continuous angles and the float blur "
+        f"({d('orbacc-cv2like', 'orbacc-nocells-topk', 'stereo_precision')}), makes the "
+        f"stereo gap of `orbacc-nocells-topk` to `cv2-orb-1` "
         f"({d('orbacc-nocells-topk', 'cv2-orb-1', 'stereo_precision')}).",
         "- **Nothing else.** orbacc's reference with `cv2.ORB`'s one-level recipe "
         "(`orbacc-cv2like`: continuous angles, float blur, no cells, top-K by FAST score) "
@@ -1145,7 +1167,10 @@ def _discussion(doc, by):
         "removes the wrong matches, and what counts after it is how well the inliers cover "
         "the image, which the octree sees to. With top-K the translation error changes by "
         f"{d('orbacc-topk', 'orbacc', 'vo_trans_median')}° and the ATE by "
-        f"{d('orbacc-topk', 'orbacc', 'vo_ate')} m.",
+        f"{d('orbacc-topk', 'orbacc', 'vo_ate')} m. Pair by pair the errors scatter widely "
+        "(plot below): `orbacc`'s translation error is the lower one in "
+        f"{_pairs_won(doc, 'orbacc', 'cv2-orb-1')} against `cv2-orb-1` and in "
+        f"{_pairs_won(doc, 'orbacc', 'cv2-orb')} against `cv2-orb`.",
         "- **Choice.** For matching precision, `cell_size=0` with `distribution=\"topk\"` "
         "(and 64 bins for rotations); for tracking, the default (ORB-SLAM2's cells and "
         "octree), which `ORB()` keeps.", ""]

@@ -163,8 +163,7 @@ def test_cli_quick_run_writes_everything(tmp_path, capsys):
     out = tmp_path / "eval"
     report = tmp_path / "docs" / "evaluation.md"
     status = cli.main(["eval", "--quick", "--no-progress", "--images", "skimage:camera",
-                       "--frames", "3", "--nfeatures", "100", "--methods", "orbacc",
-                       "orbacc-nocells", "cv2-orb", "cv2-sift", "-o", str(out),
+                       "--frames", "3", "--nfeatures", "100", "-o", str(out),
                        "--report", str(report)])
     stdout, _ = capsys.readouterr()
     assert status == 0
@@ -174,23 +173,28 @@ def test_cli_quick_run_writes_everything(tmp_path, capsys):
         assert cv2.imread(str(out / name)) is not None
         assert (report.parent / "evaluation" / name).exists()
     doc = json.loads((out / "eval.json").read_text())
-    assert [r["method"] for r in doc["summary"]] == ["orbacc", "orbacc-nocells", "cv2-orb",
-                                                     "cv2-sift"]
+    methods = list(evaluate.METHODS)
+    assert [r["method"] for r in doc["summary"]] == methods
     with open(out / "pairs.csv") as f:
         pairs = list(csv.DictReader(f))
-    assert len(pairs) == 4 * (5 + 1)            # 5 transforms and the stereo pair per method
+    assert len(pairs) == len(methods) * (5 + 1)     # 5 transforms and the stereo pair each
     for row in pairs:
         for key in ("repeatability", "precision"):
             if row[key]:
                 assert 0.0 <= float(row[key]) <= 1.0
         assert int(row["n1"]) <= 100 + 2
     with open(out / "vo.csv") as f:
-        assert len(list(csv.DictReader(f))) == 4 * 2
+        assert len(list(csv.DictReader(f))) == len(methods) * 2
     for r in doc["summary"]:
         assert r["vo_failures"] == 0 and r["vo_rot_median"] < 10
+    # The same detector gives the same repeatability whatever the descriptor does.
+    by = {r["method"]: r for r in doc["summary"]}
+    assert by["orbacc"]["repeatability"] == by["orbacc-bins64"]["repeatability"]
     text = report.read_text()
-    assert "orbacc eval --nfeatures 100 --methods orbacc orbacc-nocells cv2-orb cv2-sift" in text
+    assert "orbacc eval --nfeatures 100 --images skimage:camera --frames 3 --quick" in text
     assert "## Monocular visual odometry" in text and "![VO trajectory]" in text
+    assert "In short: the VO error target is" in text and "**Nothing else.**" in text
+    assert "nan" not in text
     assert "orbacc" in stdout and "wrote" in stdout
 
 
