@@ -754,6 +754,7 @@ def run_eval(base, *, methods=DEFAULT_METHODS, nfeatures=DEFAULT_NFEATURES,
     if not methods:
         raise EvalError("no method to evaluate")
     built = [make_method(m, base, nfeatures) for m in methods]
+    load_start = os.getloadavg()[0]
     pictures = _images(images, quick)
     left, right, disp = _stereo(quick)
     vo_size = (320, 240) if quick else VO_SIZE
@@ -824,6 +825,8 @@ def run_eval(base, *, methods=DEFAULT_METHODS, nfeatures=DEFAULT_NFEATURES,
                        "images": list(images), "frames": frames, "quick": quick,
                        "vo_size": list(vo_size), "epsilon": EPSILON, "margin": MARGIN,
                        "ratio": RATIO, "commit": _git_commit(),
+                       "load": [round(load_start, 2), round(os.getloadavg()[0], 2)],
+                       "cpus": os.cpu_count(),
                        "opencv": cv2.__version__, "numpy": np.__version__},
         "summary": summary, "pairs": pair_rows, "vo": vo_rows, "curves": curves,
         "trajectories": trajectories,
@@ -1251,8 +1254,12 @@ def _report_text(doc, by, labels, p, command):
                    "transl. median", "transl. mean", "ATE (m)", "failures"], rows)
     out += ["", "![VO trajectory](evaluation/vo_trajectory.png)", "",
             "![VO errors per frame pair](evaluation/vo_errors.png)", ""]
+    load = p.get("load")
     out += ["## Time per frame", "", "Wall time of `detectAndCompute` (the orbacc rows run the "
-            "Python golden model, not the accelerator), mean over the frames of the run.", ""]
+            "Python golden model, not the accelerator), mean over the frames of the run"
+            + (f", on {p.get('cpus')} cores with a load average of {load[0]:g} at the start "
+               f"and {load[1]:g} at the end (other work shared the machine, so compare rows "
+               "rather than absolute times)" if load else "") + ".", ""]
     rows = [[f"`{n}`", _f(by[n]["ms_photo"], 1), _f(by[n]["ms_vo"], 1),
              _f(by[n]["keypoints"], 0)] for n in names]
     out += _table(["method", "ms/frame, photographs", f"ms/frame, VO "
