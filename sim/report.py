@@ -4,10 +4,15 @@
         --report docs/results.md
     python -m orbacc.sim.report out/results [-o docs/results.md] [--ecp5]
 
-The report puts seed 002's Table III (matching error against angle discretisation) beside
-orbacc's figures on the same protocol, the floating-point reference's row (computed here with
-the same metrics), the resources of every point against seed 001's, the Pareto front and the
-configuration it recommends (rule below). With ``--ecp5`` the recommended configuration is also
+The report puts Table III of "HcveAcc: A High-Performance and Energy-Efficient Accelerator for
+Tracking Task in VSLAM System" (matching error against angle discretisation) beside orbacc's
+figures on the same protocol (:func:`orbacc.model.metrics.rotation_error`, defined in
+``docs/spec.md``), the floating-point reference's row (computed here with the same metrics),
+a table of every metric of every point, the resources of every point against those of "A
+High-Performance ORB Feature Extraction Accelerator for SLAM" (Chen and Wang), the Pareto front
+and the configuration it recommends (rule below). Every table shows every varied field as a
+column, in ``--vary`` order, and the rows in the sweep's order. Papers are cited by title; they
+are listed in ``docs/bibliography.md``. With ``--ecp5`` the recommended configuration is also
 placed and routed on an LFE5UM-85F for its Fmax (``orbacc.sim.synth``, cached).
 """
 
@@ -23,18 +28,29 @@ from orbacc.model import OrbConfig, metrics, reference
 from orbacc.sim import sweep
 from orbacc.sim.images import load_image
 
-#: Seed 002, Table III: angle discretisation (degrees) -> (max distance, total, matched, error).
+__all__ = ["write_report", "main", "float_reference_row", "recommend", "pct", "num", "sig",
+           "TABLE_III", "HCVEACC", "CHEN_WANG", "CHEN_WANG_RESOURCES", "SLACK", "PLOTS"]
+
+#: Title of the paper whose Table III gives the matching error per angle discretisation.
+HCVEACC = ("HcveAcc: A High-Performance and Energy-Efficient Accelerator for Tracking Task in "
+           "VSLAM System")
+
+#: HcveAcc, Table III: angle discretisation (degrees) -> (max distance, total, matched, error).
 TABLE_III = {20: (76, 500, 149, 0.702), 12: (60, 500, 278, 0.444), 5: (5, 500, 493, 0.014),
              1: (4, 500, 498, 0.004)}
 
-#: Seed 001 (KR260, four pyramid levels at 640 x 480).
-SEED_001 = {"lut": 35059, "ff": 28214, "dsp": 1, "bram_bits": 2.1e6}
+#: Title of the FPGA ORB accelerator the resources are compared with (Chen and Wang).
+CHEN_WANG = "A High-Performance ORB Feature Extraction Accelerator for SLAM"
+
+#: Its resources (Vivado on a KR260, four pyramid levels at 640 x 480; its Table 1).
+CHEN_WANG_RESOURCES = {"lut": 35059, "ff": 28214, "dsp": 1, "bram_bits": 2.1e6}
 
 #: A point is "as accurate" as the best when its descriptor-only error is within this many
 #: percentage points of the smallest one.
 SLACK = 0.01
 
-PLOTS = ("error_vs_bins.png", "resources_vs_bins.png", "pareto.png")
+#: Plots of the sweep folder shown in the report (besides ``metrics_vs_<field>.png``).
+PLOTS = ("error_vs_bins.png", "pareto.png")
 
 
 def pct(x):
@@ -67,12 +83,13 @@ def float_reference_row(doc):
     return row
 
 
-def recommend(rows, lut, budget=SEED_001["lut"]):
+def recommend(rows, lut, budget=CHEN_WANG_RESOURCES["lut"]):
     """Pick from the LUT / descriptor-error Pareto front.
 
     Returns ``(choice, slack_choice, front)``: ``choice`` is the most accurate point of the
-    front within ``budget`` LUTs (seed 001's, the cheapest complete published ORB core: the
-    project's aim is to beat it), or the cheapest point when none fits; ``slack_choice`` is the
+    front within ``budget`` LUTs (by default those of Chen and Wang's accelerator, the cheapest
+    complete published ORB core: the project's aim is to beat it), or the cheapest point when
+    none fits; ``slack_choice`` is the
     cheapest point whose error is within :data:`SLACK` of the best point's (what accuracy alone
     would pick).
     """
@@ -89,19 +106,51 @@ def recommend(rows, lut, budget=SEED_001["lut"]):
     return choice, slack_choice, front
 
 
-def _monotony(rows, lut):
-    """A sentence on the largest inversion of LUTs against the bin count, if any."""
-    pts = sorted((r["angle_bins"], r[lut]) for r in rows
-                 if isinstance(r.get("angle_bins"), int) and r.get(lut))
-    worst = max(((a, b) for i, a in enumerate(pts) for b in pts[i + 1:] if b[1] < a[1]),
-                key=lambda ab: ab[0][1] / ab[1][1], default=None)
+def _monotony(rows, lut, varied):
+    """A sentence on the largest inversion of LUTs against the bin count (among points that
+    agree on every other varied field), if any; empty when ``angle_bins`` is not varied."""
+    if "angle_bins" not in varied:
+        return ""
+    others = [n for n in varied if n != "angle_bins"]
+    groups = {}
+    for r in rows:
+        if isinstance(r.get("angle_bins"), int) and r.get(lut):
+            key = tuple(sweep.plots.text(r[n]) for n in others)
+            groups.setdefault(key, []).append((r["angle_bins"], r[lut]))
+    worst = None
+    for key, pts in groups.items():
+        pts.sort()
+        for i, a in enumerate(pts):
+            for b in pts[i + 1:]:
+                if b[1] < a[1] and (worst is None or a[1] / b[1] > worst[1][1] / worst[2][1]):
+                    worst = (key, a, b)
     if worst is None:
         return " The LUT count grows with the bin count."
-    (b1, l1), (b2, l2) = worst
-    return (f" The LUT count is not monotonic in the bin count: {b1} bins cost "
+    key, (b1, l1), (b2, l2) = worst
+    where = (" (at " + ", ".join(f"{n}={v}" for n, v in zip(others, key)) + ")") if others else ""
+    return (f" The LUT count is not monotonic in the bin count{where}: {b1} bins cost "
             f"{100 * (l1 / l2 - 1):.0f} % more than {b2} (quarter-turn symmetry of the "
             "rotation table, used when the bin count is a multiple of 4 and it is exact, "
             "shares the BRIEF multiplexers; see `hw/brief.py`).")
+
+
+def _cell(value):
+    """A configuration value in a table: ``none``, ``true``/``false`` or the value."""
+    return sweep.plots.text(value)
+
+
+def _name(row, varied):
+    return ", ".join(f"{n}={_cell(row[n])}" for n in varied) or "base"
+
+
+def _base_sentence(base):
+    """What the base configuration is: the defaults, or the fields that differ from them."""
+    default = OrbConfig()
+    changed = [f"{k}={_cell(v)}" for k, v in base.to_dict().items() if getattr(default, k) != v]
+    size = f"{base.width}×{base.height}"
+    if not changed:
+        return f"Base configuration: the defaults ({size})"
+    return f"Base configuration: the defaults with {', '.join(changed)} ({size})"
 
 
 def _ecp5_line(config):
@@ -144,6 +193,44 @@ def main(argv=None):
     return 0
 
 
+def sig(x, digits=3):
+    """A number with ``digits`` significant digits, or – for None and NaN."""
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "–"
+    return f"{x:.{digits}g}"
+
+
+#: Columns of the table of every metric: (column, heading, formatter).
+_METRICS_TABLE = (("rot_err_mean", "rotation error, detected again", pct),
+                  ("dg_err_mean", "rotation error, descriptors alone", pct),
+                  ("desc_dist", "desc_dist (bits to cv2.ORB)", sig),
+                  ("repeatability", "repeatability", pct),
+                  ("ref_mean_hamming", "bits to the float reference", sig),
+                  ("ref_angle_within_half_bin", "angle within half a bin", pct),
+                  ("keypoints", "keypoints per image", lambda x: num(x)))
+
+
+def _table(header, lines):
+    return (["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
+            + ["| " + " | ".join(line) + " |" for line in lines])
+
+
+def _copy_plots(sweep_dir, figures, names):
+    """Copy the plots that exist into ``figures``; remove those an earlier report left there
+    that this sweep did not make. Returns the names copied."""
+    figures.mkdir(parents=True, exist_ok=True)
+    shown = []
+    for name in names:
+        if (sweep_dir / name).exists():
+            shutil.copyfile(sweep_dir / name, figures / name)
+            shown.append(name)
+    for stale in [*figures.glob("metrics_vs_*.png"), *(figures / n for n in
+                                                       (*PLOTS, "resources_vs_bins.png"))]:
+        if stale.name not in shown and stale.exists():
+            stale.unlink()
+    return shown
+
+
 def write_report(sweep_dir, output, *, ecp5=False, command=None):
     """Write the report of the sweep in ``sweep_dir`` to ``output`` (Markdown), copying the
     plots into ``output``'s folder, under ``results/``. Returns ``output`` as a Path.
@@ -151,11 +238,10 @@ def write_report(sweep_dir, output, *, ecp5=False, command=None):
     Raises ValueError (one line) when the sweep cannot be read or has no successful point.
     """
     sweep_dir, output = Path(sweep_dir), Path(output)
-    args = argparse.Namespace(sweep_dir=sweep_dir, output=output, ecp5=ecp5)
     try:
-        doc = json.loads((args.sweep_dir / "sweep.json").read_text())
+        doc = json.loads((sweep_dir / "sweep.json").read_text())
     except (OSError, ValueError) as e:
-        raise ValueError(f"cannot read {args.sweep_dir / 'sweep.json'}: {e}") from None
+        raise ValueError(f"cannot read {sweep_dir / 'sweep.json'}: {e}") from None
     p = doc["parameters"]
     rows = [r for r in doc["rows"] if not r.get("error")]
     if not rows:
@@ -163,60 +249,65 @@ def write_report(sweep_dir, output, *, ecp5=False, command=None):
     target = p.get("synth")
     lut = {"xilinx": "lut", "ecp5": "lut4"}.get(target)
     thetas = p["thetas"]
-    ref = float_reference_row(doc)
-    figures = args.output.parent / "results"
-    figures.mkdir(parents=True, exist_ok=True)
-    shown = []
-    for name in PLOTS:
-        if (args.sweep_dir / name).exists():
-            shutil.copyfile(args.sweep_dir / name, figures / name)
-            shown.append(name)
-
     varied = [v[0] for v in p["vary"]]
-    command = command or ("orbacc sweep " + " ".join(
-        f"--vary {n}={','.join('none' if x is None else str(x).lower() for x in vs)}"
-        for n, vs in p["vary"]) + (f" --synth {target}" if target else "")
-        + " --images " + " ".join(p["images"])
-        + " --thetas " + " ".join(f"{t:g}" for t in thetas) + f" -o {args.sweep_dir}"
-        + f" --report {args.output}")
-    out = ["# Results: accuracy against cost", "",
-           "Produced by (2 cores; the synthesis of each point dominates, see "
-           "[synthesis.md](synthesis.md)):", "", "```sh", command, "```", "",
-           f"Base configuration: the defaults ({p['base']['width']}×{p['base']['height']}), "
-           f"varying {', '.join(varied)}. Images: {', '.join(p['images'])}, fitted to the "
-           f"frame ({p['fit']}). Rotations θ: {', '.join(f'{t:g}°' for t in thetas)}. "
-           "Metric definitions: `orbacc.model.metrics` (docstrings).", ""]
+    base = OrbConfig.from_dict(p["base"])
+    ref = float_reference_row(doc)
+    shown = _copy_plots(sweep_dir, output.parent / "results",
+                        [f"metrics_vs_{n}.png" for n in varied] + list(PLOTS))
 
-    out += ["## Rotation matching error against angle discretisation (seed 002, Table III)", "",
-            "Two readings of the protocol, both with the 500 strongest keypoints, "
-            "nearest-Hamming matches and 3 px:", "",
-            "- *detected again* (`rotation_error`, the issue's protocol): keypoints are "
-            "detected in the photograph and in its rotated copy; the error includes the "
-            "keypoints FAST and NMS do not find again at the rotated position, which no "
-            "descriptor can match.",
+    command = command or ("orbacc sweep " + " ".join(
+        f"--vary {n}={','.join(_cell(x) for x in vs)}" for n, vs in p["vary"])
+        + (f" --synth {target}" if target else "")
+        + " --images " + " ".join(p["images"])
+        + " --thetas " + " ".join(f"{t:g}" for t in thetas) + f" -o {sweep_dir}"
+        + f" --report {output}")
+    versions = doc.get("versions") or {}
+    out = ["# Results: accuracy against cost", "",
+           "Produced by" + (" (2 cores; the synthesis of each point dominates, see "
+                            "[synthesis.md](synthesis.md))" if target else "") + ":",
+           "", "```sh", command, "```", "",
+           f"{_base_sentence(base)}, varying {', '.join(varied) or 'nothing'}. Images: "
+           f"{', '.join(p['images'])}, fitted to the frame ({p['fit']}). Rotations θ: "
+           f"{', '.join(f'{t:g}°' for t in thetas)}. Metric definitions: `orbacc.model.metrics` "
+           "(docstrings) and [spec.md](spec.md#metrics); units: `units` in `sweep.json`."
+           + (" Versions: " + ", ".join(f"{k} {v}" for k, v in versions.items()) + "."
+              if versions else ""), ""]
+
+    # Table III needs the bin count beside the varied fields.
+    cols = ([] if "angle_bins" in varied else ["angle_bins"]) + varied
+    out += ["## Rotation matching error against angle discretisation", "",
+            f"Table III of *{HCVEACC}* ([bibliography](bibliography.md)) gives the rate of wrong "
+            "matches between a photograph and its rotated copy for angle discretisations of "
+            "20°, 12°, 5° and 1° (`angle_bins` 18, 30, 72, 360). orbacc measures two readings "
+            "of that experiment, both with the 500 strongest keypoints, nearest-Hamming matches "
+            "and 3 px (the rotation protocol of [spec.md](spec.md#metrics)):", "",
+            "- *detected again* (`rotation_error`): keypoints are detected in the photograph "
+            "and in its rotated copy; the error includes the keypoints FAST and NMS do not find "
+            "again at the rotated position, which no descriptor can match.",
             "- *descriptors alone* (`descriptor_rotation_error`): the keypoints of the "
             "photograph are carried to the rotated copy by the true rotation and described "
-            "there; seed 002 evaluates its descriptor generator (\"DG accuracy\") this way.",
-            "", "| discretisation | angle_bins | seed 002 error | orbacc, descriptors alone "
-            "| orbacc, detected again |", "|---|---|---|---|---|"]
-    by_bins = {r["angle_bins"]: r for r in rows}
+            "there; HcveAcc evaluates its descriptor generator (\"DG accuracy\") this way.", ""]
+    lines = []
     for deg, (_, _, _, err) in TABLE_III.items():
-        r = by_bins.get(360 // deg)
-        out.append(f"| {deg}° | {360 // deg} | {pct(err)} | "
-                   f"{pct(r and r['dg_err_mean'])} | {pct(r and r['rot_err_mean'])} |")
-    out.append(f"| continuous (float reference) | – | – | {pct(ref['dg_err_mean'])} | "
-               f"{pct(ref['rot_err_mean'])} |")
-    out += ["", "Per θ (descriptors alone / detected again):", "",
-            "| angle_bins | " + " | ".join(f"θ={t:g}°" for t in thetas) + " |",
-            "|---" * (len(thetas) + 1) + "|"]
-    for r in sorted(rows, key=lambda r: (r["angle_bins"] or 0)):
-        out.append(f"| {r['angle_bins']} | " + " | ".join(
-            f"{pct(r[sweep.dg_column(t)])} / {pct(r[sweep.theta_column(t)])}" for t in thetas)
-            + " |")
-    out.append("| float | " + " | ".join(
-        f"{pct(ref[sweep.dg_column(t)])} / {pct(ref[sweep.theta_column(t)])}" for t in thetas)
-        + " |")
-    out += ["", "Seed 002 does not state θ; its error falls from 70 % to 0.4 % between 20° and "
+        mine = [r for r in rows if r.get("angle_bins") == 360 // deg]
+        for r in mine or [None]:
+            lines.append([f"{deg}°"]
+                         + [_cell(r[c]) if r else (str(360 // deg) if c == "angle_bins" else "–")
+                            for c in cols]
+                         + [pct(err), pct(r and r["dg_err_mean"]) if r else "not swept",
+                            pct(r and r["rot_err_mean"]) if r else "not swept"])
+    lines.append(["continuous (float reference)"] + ["–"] * len(cols)
+                 + ["–", pct(ref["dg_err_mean"]), pct(ref["rot_err_mean"])])
+    out += _table(["discretisation", *cols, "HcveAcc error", "orbacc, descriptors alone",
+                   "orbacc, detected again"], lines)
+    out += ["", "Per θ (descriptors alone / detected again):", ""]
+    lines = [[_cell(r[c]) for c in cols] + [
+        f"{pct(r[sweep.dg_column(t)])} / {pct(r[sweep.theta_column(t)])}" for t in thetas]
+        for r in rows]
+    lines.append(["float reference"] + ["–"] * (len(cols) - 1) + [
+        f"{pct(ref[sweep.dg_column(t)])} / {pct(ref[sweep.theta_column(t)])}" for t in thetas])
+    out += _table([*cols, *(f"θ={t:g}°" for t in thetas)], lines)
+    out += ["", "HcveAcc does not state θ; its error falls from 70 % to 0.4 % between 20° and "
             "1° bins. Here the descriptor-only error also falls with finer bins, but from a much "
             "lower start: a bin of 360/B degrees steers each pattern at most half a bin off, and "
             "the rotation-table descriptors equal `cv2.ORB`'s at the bin angle. With 18 bins "
@@ -225,61 +316,65 @@ def write_report(sweep_dir, output, *, ecp5=False, command=None):
     if "error_vs_bins.png" in shown:
         out += ["![rotation error against angle bins](results/error_vs_bins.png)", ""]
 
+    out += ["## Every metric", "",
+            "Means over the images; definitions in `orbacc.model.metrics`. One plot per varied "
+            "field shows each metric (and each resource) against it.", ""]
+    present = [(c, h, f) for c, h, f in _METRICS_TABLE if any(c in r for r in rows)]
+    out += _table([*varied, *(h for _, h, _ in present)],
+                  [[_cell(r[n]) for n in varied] + [f(r.get(c)) for c, _, f in present]
+                   for r in rows])
+    out.append("")
+    for n in varied:
+        if f"metrics_vs_{n}.png" in shown:
+            out += [f"![metrics against {n}](results/metrics_vs_{n}.png)", ""]
+
     out += ["## Resources", ""]
     if target is None:
         out += ["The sweep ran without `--synth`.", ""]
     else:
-        cols = sweep.RESOURCE_COLUMNS[target]
-        cols = [c for c in cols if c not in ("synth_seconds",)]
+        rc = [c for c in sweep.RESOURCE_COLUMNS[target] if c != "synth_seconds"]
         out += [f"Target: {target}" + (" (Yosys `synth_xilinx -family xcup`, mapping only; "
                                        "BRAM in RAMB36 equivalents)" if target == "xilinx"
-                                       else " (Yosys `synth_ecp5` and nextpnr-ecp5)") + ".", "",
-                "| " + " | ".join(varied + cols + ["dg_err_mean"]) + " |",
-                "|---" * (len(varied) + len(cols) + 1) + "|"]
-        for r in sorted(rows, key=lambda r: [str(r[n]) if not isinstance(r[n], int) else
-                                             f"{r[n]:08d}" for n in varied]):
-            out.append("| " + " | ".join([str(r[n]) for n in varied]
-                                         + [num(r.get(c), 1 if c in ("bram", "fmax_mhz") else 0)
-                                            for c in cols] + [pct(r["dg_err_mean"])]) + " |")
+                                       else " (Yosys `synth_ecp5` and nextpnr-ecp5)") + ".", ""]
+        out += _table([*varied, *rc, "dg_err_mean"],
+                      [[_cell(r[n]) for n in varied]
+                       + [num(r.get(c), 1 if c in ("bram", "fmax_mhz") else 0) for c in rc]
+                       + [pct(r["dg_err_mean"])] for r in rows])
         spent = [r.get("synth_seconds") for r in rows if r.get("synth_seconds")]
         bits = [r["bram_bits"] for r in rows if r.get("bram_bits")]
-        out += ["", f"Seed 001 (four pyramid levels at 640×480, KR260): {SEED_001['lut']:,} LUT, "
-                f"{SEED_001['ff']:,} FF, {SEED_001['dsp']} DSP, 2.1 Mb BRAM. orbacc's core is one "
+        cw = CHEN_WANG_RESOURCES
+        out += ["", f"*{CHEN_WANG}* (four pyramid levels at 640×480, KR260): {cw['lut']:,} LUT, "
+                f"{cw['ff']:,} FF, {cw['dsp']} DSP, 2.1 Mb BRAM. orbacc's core is one "
                 "level; it uses no DSP (shift-add blur, CORDIC)"
                 + (f" and {min(bits) / 1e6:.2f}–{max(bits) / 1e6:.2f} Mb of block RAM (line "
                    "buffers, band buffers, queues)" if bits else "") + "."
-                + _monotony(rows, lut), ""]
-        out += [_ecp5_line(OrbConfig.from_dict(p["base"])), ""]
+                + _monotony(rows, lut, varied), ""]
+        out += [_ecp5_line(base), ""]
         if spent:
             out += ["Synthesis time per point (as cached): "
-                    + ", ".join(f"{r['angle_bins'] if 'angle_bins' in r else '?'}: "
-                                f"{r['synth_seconds']:.0f} s" for r in rows
+                    + ", ".join(f"{_name(r, varied)}: {r['synth_seconds']:.0f} s" for r in rows
                                 if r.get("synth_seconds"))
                     + f"; {sum(spent) / 60:.1f} min in all, about {sum(spent) / 120:.0f} min "
                     "of wall time on 2 workers.", ""]
-        for name in ("resources_vs_bins.png", "pareto.png"):
-            if name in shown:
-                out += [f"![{name[:-4]}](results/{name})", ""]
+        if "pareto.png" in shown:
+            out += ["![accuracy against LUTs](results/pareto.png)", ""]
         choice, slack_choice, front = recommend(rows, lut)
         if choice is not None:
-            def name(r):
-                return ", ".join(f"{n}={r[n]}" for n in varied)
-
             def figures(r):
                 return (f"{num(r[lut])} LUT, {pct(r['dg_err_mean'])} descriptor-only, "
                         f"{pct(r['rot_err_mean'])} detected again")
 
             out += ["## Recommendation", "",
                     "Pareto front (LUT against descriptor-only error): " + ", ".join(
-                        f"{name(r)} ({num(r[lut])} LUT, {pct(r['dg_err_mean'])})"
+                        f"{_name(r, varied)} ({num(r[lut])} LUT, {pct(r['dg_err_mean'])})"
                         for r in front) + ".", "",
-                    f"Rule: the most accurate point of the front within seed 001's "
-                    f"{SEED_001['lut']:,} LUT (the cheapest complete ORB core published; "
-                    f"orbacc aims below it). It picks **{name(choice)}** ({figures(choice)}).",
+                    f"Rule: the most accurate point of the front within the {cw['lut']:,} LUT "
+                    f"of *{CHEN_WANG}* (the cheapest complete ORB core published; orbacc aims "
+                    f"below it). It picks **{_name(choice, varied)}** ({figures(choice)}).",
                     "",
                     f"For comparison, accuracy alone (the cheapest point within "
                     f"{100 * SLACK:.0f} percentage point of the best error) would pick "
-                    f"{name(slack_choice)} ({figures(slack_choice)})"
+                    f"{_name(slack_choice, varied)} ({figures(slack_choice)})"
                     + ("." if slack_choice is choice else
                        f": {pct(choice['dg_err_mean'] - slack_choice['dg_err_mean'])} less "
                        f"descriptor error for {num(slack_choice[lut] - choice[lut])} more LUT."),
@@ -288,15 +383,15 @@ def write_report(sweep_dir, output, *, ecp5=False, command=None):
             same = all(getattr(default, n) == choice[n] for n in varied)
             out.append("`OrbConfig`'s defaults already hold this choice." if same else
                        "`OrbConfig`'s defaults differ from this choice: " + ", ".join(
-                           f"{n}={getattr(default, n)}" for n in varied) + ".")
+                           f"{n}={_cell(getattr(default, n))}" for n in varied) + ".")
             out.append("")
-            if args.ecp5:
+            if ecp5:
                 from orbacc.sim import synth
                 cfg = OrbConfig.from_dict({k: choice[k] for k in p["base"]})
                 rep = synth.synthesize(cfg, "ecp5")
                 out += [f"On ECP5 (LFE5UM-85F, nextpnr-ecp5): {synth.summary(rep)}.", ""]
-    args.output.write_text("\n".join(out).rstrip() + "\n")
-    return args.output
+    output.write_text("\n".join(out).rstrip() + "\n")
+    return output
 
 
 if __name__ == "__main__":

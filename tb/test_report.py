@@ -10,8 +10,8 @@ from orbacc.sim import report, sweep
 BASE = OrbConfig(width=160, height=120, border=21, cell_size=16)
 
 
-def _row(bins, lut, dg, rot):
-    row = {**BASE.to_dict(), "angle_bins": bins, "lut": lut, "ff": 1000, "carry": 10,
+def _row(bins, lut, dg, rot, **fields):
+    row = {**BASE.to_dict(), "angle_bins": bins, **fields, "lut": lut, "ff": 1000, "carry": 10,
            "lutram": 0, "bram": 4.5, "dsp": 0, "memory_bits": 1, "bram_bits": 1,
            "rot_err_mean": rot, "dg_err_mean": dg, "error": None}
     for t in (10.0,):
@@ -19,14 +19,14 @@ def _row(bins, lut, dg, rot):
     return row
 
 
-def _sweep_dir(tmp_path, rows):
+def _sweep_dir(tmp_path, rows, vary=None, versions=None):
     d = tmp_path / "sw"
     d.mkdir()
-    doc = {"parameters": {"base": BASE.to_dict(), "vary": [["angle_bins", [r["angle_bins"]
-                                                                           for r in rows]]],
+    vary = vary or [["angle_bins", [r["angle_bins"] for r in rows]]]
+    doc = {"parameters": {"base": BASE.to_dict(), "vary": vary,
                           "images": ["skimage:camera"], "thetas": [10.0], "synth": "xilinx",
                           "fit": "centre crop"},
-           "rows": rows, "failed": []}
+           "rows": rows, "failed": [], **({"versions": versions} if versions else {})}
     (d / "sweep.json").write_text(json.dumps(doc))
     (d / "pareto.png").write_bytes(b"\x89PNG\r\n\x1a\nfake")
     return d
@@ -39,7 +39,7 @@ def own_cache(tmp_path, monkeypatch):
 
 
 def test_report_tables_and_recommendation(tmp_path):
-    # Within seed 001's 35,059 LUT, 30 bins is the most accurate; 72 bins is within one point
+    # Within the 35,059 LUT of Chen and Wang's accelerator, 30 bins is the most accurate; 72 bins is within one point
     # of the best (360) and the cheapest such; 64 bins is dominated by 72 (dearer and worse).
     rows = [_row(18, 30000, 0.10, 0.21), _row(30, 31000, 0.04, 0.18),
             _row(64, 41000, 0.030, 0.18), _row(72, 40000, 0.025, 0.18),
@@ -85,3 +85,40 @@ def test_report_rejects_a_missing_or_empty_sweep(tmp_path):
     bad["error"] = "boom"
     with pytest.raises(ValueError, match="no successful point"):
         report.write_report(_sweep_dir(tmp_path, [bad]), tmp_path / "r.md")
+
+
+def test_report_tables_show_every_varied_field(tmp_path):
+    """A product of two fields: every table has both columns, in --vary order, rows in the
+    sweep's order; the texts cite papers by title and define the protocol in the repository."""
+    rows = [_row(b, 30000 + 100 * b + (c or 9), 0.001 * (c or 9) / b, 0.2, cordic_iterations=c)
+            for b in (18, 32) for c in (None, 12)]
+    d = _sweep_dir(tmp_path, rows, vary=[["angle_bins", [18, 32]],
+                                         ["cordic_iterations", [None, 12]]],
+                   versions={"orbacc": "0.1.0 (git abc1234)", "numpy": "2.2.0"})
+    (d / "metrics_vs_angle_bins.png").write_bytes(b"\x89PNG\r\n\x1a\nfake")
+    (d / "metrics_vs_cordic_iterations.png").write_bytes(b"\x89PNG\r\n\x1a\nfake")
+    figures = tmp_path / "docs" / "results"
+    figures.mkdir(parents=True)
+    (figures / "resources_vs_bins.png").write_bytes(b"old")        # an earlier report's plot
+    text = report.write_report(d, tmp_path / "docs" / "results.md").read_text()
+    tables = [block for block in text.split("\n\n") if block.startswith("|")]
+    assert len(tables) == 4                   # Table III, per θ, every metric, resources
+    for table in tables:
+        header = table.splitlines()[0]
+        assert "| angle_bins | cordic_iterations |" in header, header
+    assert "| 20° | 18 | none | 70.2 % |" in tables[0]
+    assert "| 20° | 18 | 12 | 70.2 % |" in tables[0]
+    assert "| 12° | 30 | – | 44.4 % | not swept | not swept |" in tables[0]
+    for table in tables[1:]:                  # the sweep's order, both fields in every row
+        assert [line.split(" | ")[:2] for line in table.splitlines()[2:6]] == [
+            ["| 18", "none"], ["| 18", "12"], ["| 32", "none"], ["| 32", "12"]], table
+    assert "angle_bins=32, cordic_iterations=none" in text.split("## Recommendation")[1]
+    assert "Versions: orbacc 0.1.0 (git abc1234), numpy 2.2.0." in text
+    assert "![metrics against cordic_iterations](results/metrics_vs_cordic_iterations.png)" in text
+    assert (figures / "metrics_vs_angle_bins.png").exists()
+    assert not (figures / "resources_vs_bins.png").exists()
+    assert "Table III of *HcveAcc: A High-Performance and Energy-Efficient Accelerator" in text
+    assert "*A High-Performance ORB Feature Extraction Accelerator for SLAM*" in text
+    assert "(bibliography.md)" in text and "spec.md#metrics" in text
+    lowered = text.lower()
+    assert "seed" not in lowered and "issue" not in lowered and "session" not in lowered
