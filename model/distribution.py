@@ -37,9 +37,9 @@ Quadtree distribution (:func:`quadtree`; ORB-SLAM2 calls it an octree)
        time, the nodes with most points first, and stop as soon as there are ``N`` nodes or
        more. So the result holds between ``N`` and ``N + 2`` nodes whenever the points allow
        ``N`` (and at least the non-empty roots). ORB-SLAM2 splits all roots once before its
-       first check; that differs from this rule only for budgets below four nodes per root. Among nodes with as many points, the one
-       whose upper-left corner comes first in raster order (y, then x) splits first; ORB-SLAM2
-       leaves that order to memory addresses.
+       first check; that differs from this rule only for budgets below four nodes per root.
+       Among nodes with as many points, the one whose upper-left corner comes first in raster
+       order (y, then x) splits first; ORB-SLAM2 leaves that order to memory addresses.
     4. *Keep.* Each node keeps its point of highest response; of equal responses the first in
        the input order.
 

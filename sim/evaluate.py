@@ -94,7 +94,8 @@ from .images import load_image
 from .sweep import fit_image
 
 __all__ = ["EvalError", "METHODS", "DEFAULT_METHODS", "DEFAULT_IMAGES", "MARGIN", "EPSILON",
-           "Method", "make_method", "keypoint_scale", "Detection", "Transform", "transforms", "PairResult", "evaluate_pair",
+           "Method", "make_method", "keypoint_scale", "Detection", "Transform", "transforms",
+           "PairResult", "evaluate_pair",
            "homography_map", "stereo_map", "Scene", "camera_path", "relative_pose",
            "rotation_angle", "run_vo", "run_eval", "write_outputs", "write_report",
            "add_arguments", "command_line", "run"]
@@ -232,7 +233,8 @@ def _detect(method, image):
     pts = np.array([k.pt for k in kps], np.float64).reshape(-1, 2)
     scale = np.array([keypoint_scale(k, method.binary) for k in kps], np.float64)
     if desc is None:
-        desc = np.zeros((0, 32 if method.binary else 128), np.uint8 if method.binary else np.float32)
+        desc = (np.zeros((0, 32), np.uint8) if method.binary
+                else np.zeros((0, 128), np.float32))
     return Detection(pts, desc, scale, seconds)
 
 
@@ -364,7 +366,8 @@ class PairResult:
     ratio_ok: np.ndarray = dataclasses.field(repr=False, default=None)
 
     def row(self):
-        return {k: v for k, v in dataclasses.asdict(self).items() if k not in ("ratios", "ratio_ok")}
+        return {k: v for k, v in dataclasses.asdict(self).items()
+                if k not in ("ratios", "ratio_ok")}
 
 
 def _div(a, b):
@@ -563,15 +566,18 @@ class Scene:
         z0, tile = -1.0, 3.0
         for k in range(4):
             z = z0 + tile * k
-            # left wall x = -2, seen from inside: a along -z? keep a along +z, b down
-            self.planes.append(self._plane((-2.0, -1.5, z), (0, 0, tile), (0, 3.0, 0), tex[k], 3, 3))
+            # Left and right walls, floor, ceiling; a photograph reads left to right as seen
+            # from inside the corridor.
+            self.planes.append(self._plane((-2.0, -1.5, z), (0, 0, tile), (0, 3.0, 0),
+                                           tex[k], 3, 3))
             self.planes.append(self._plane((2.0, -1.5, z + tile), (0, 0, -tile), (0, 3.0, 0),
                                            tex[4 + k], 3, 3))
             self.planes.append(self._plane((-2.0, 1.5, z + tile), (4.0, 0, 0), (0, 0, -tile),
                                            tex[8 + k], 4, 3))
             self.planes.append(self._plane((-2.0, -1.5, z), (4.0, 0, 0), (0, 0, tile),
                                            tex[12 + k], 4, 3))
-        self.planes.append(self._plane((-2.0, -1.5, 11.0), (4.0, 0, 0), (0, 3.0, 0), tex[16], 4, 3))
+        self.planes.append(self._plane((-2.0, -1.5, 11.0), (4.0, 0, 0), (0, 3.0, 0),
+                                       tex[16], 4, 3))
 
     @staticmethod
     def _plane(origin, u, v, texture, uw, vh):

@@ -289,7 +289,8 @@ def test_ratio_test_matches_numpy(noisy_pairs):
     from orbacc.model import matching
     query, train, _ = noisy_pairs
     rng = np.random.default_rng(9)
-    query = query ^ rng.integers(0, 256, query.shape, dtype=np.uint8) * (rng.random(query.shape) < 0.3)
+    noise = rng.integers(0, 256, query.shape, dtype=np.uint8) * (rng.random(query.shape) < 0.3)
+    query = query ^ noise.astype(np.uint8)
     dist = np.sort(_hamming_matrix(query, train), axis=1)
     want = [i for i in range(len(query)) if dist[i, 0] < 0.8 * dist[i, 1]]
     got = matching.match_ratio(query, train, 0.8)
