@@ -32,8 +32,8 @@ chain     ``c10_d``, ``c01_d`` (d = 1 .. 30) and ``m10``, ``m01`` (d = 0)
 ========  =============================================================================
 
 The prefix sums and the weights have stages of their own so that no register-to-register
-path holds more than two adders in series (the ECP5 Fmax of the stage rose from 73 MHz, with
-four adders from ``q_g`` to ``t_h``, to the figure in ``docs/synthesis.md``).
+path holds more than two adders in series (with four adders from ``q_g`` to ``t_h`` the
+stage's ECP5 Fmax was far lower; ``docs/synthesis.md`` has both figures).
 
 All multiplications are by constants and written as shifts and adds. Register widths come
 from the exact value ranges of 8-bit pixels, computed at generation time.

@@ -29,15 +29,14 @@ What the Verilator build of the full core gets from here, beyond :mod:`orbacc.si
   and fails ("Vtop__pch.h.fast: linker input file not found"). GNU make takes variable
   definitions from ``MAKEFLAGS`` in the environment, which the cocotb runner passes on;
 * ``OPT_FAST=-O1`` (:data:`VERILATOR_OPT_FAST`) instead of ``-Os``, by the same route: on the
-  full core it compiles in about two thirds of the time (61 instead of 91 s at 160x120) and
-  runs as fast (clock-only loop: 93k against 84k cycles/s).
+  full core it compiles in about two thirds of the time and runs as fast (the measurements are
+  in ``docs/simulators.md``).
 
 Icarus simulates :func:`icarus_source`, the generated Verilog without the debug copies that
 Amaranth emits for the fields and elements of ``lib.data`` views (``assign \\o[3]  = o[223:168];``),
 when nothing reads them. Icarus re-evaluates every such part-select reader whenever any part
 of a vector assembled from many part-assigns changes, and on the full core that made it three
-to five times slower (64x64 camera crop: 46 instead of 164 cycles/s over a frame; 55 instead
-of 280 over its first rows). Removing a net that nothing
+to five times slower (measured in ``docs/simulators.md``). Removing a net that nothing
 reads, with its one driver, changes no behaviour; ``orbacc_top.v`` itself stays as generated
 and Verilator builds it unchanged.
 """

@@ -63,7 +63,8 @@ ARGS_ENV = "ORBACC_COCOTB_ARGS"
 #: cocotb installs pytest's assertion rewriting import hook for the files matching this
 #: variable, by default ``*.py``: every module imported after it (numpy, scipy, scikit-image,
 #: ...) is parsed and rewritten again at each simulator start when bytecode is not written
-#: (``PYTHONDONTWRITEBYTECODE``), about 2 s. :func:`run_cocotb` limits it to the test module.
+#: (``PYTHONDONTWRITEBYTECODE``), seconds per start (``docs/simulators.md``). :func:`run_cocotb`
+#: limits it to the test module.
 REWRITE_ENV = "COCOTB_REWRITE_ASSERTION_FILES"
 
 _ARGS_FILE = "args.json"
