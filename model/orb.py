@@ -163,7 +163,9 @@ class ORB:
         A key of :data:`BACKENDS`: ``"model"`` (default), ``"reference"``, or an RTL backend
         once ``orbacc.sim.backends.register()`` has run.
     nfeatures : int
-        Keypoints wanted per image, >= 1 (``cv2.ORB``'s default 500).
+        Keypoints wanted per image, >= 1 (``cv2.ORB``'s default 500). Spread over the levels
+        by ORB-SLAM2's budgets; the octree may keep up to two more per level (its stop rule,
+        :mod:`orbacc.model.distribution`), as ``cv2.ORB`` keeps ties.
     distribution : str
         ``"octree"`` (ORB-SLAM2: per-level budgets and the quadtree), ``"topk"`` (per-level
         budgets, highest scores) or ``"all"`` (every record; ``nfeatures`` is not used).

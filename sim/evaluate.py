@@ -1023,17 +1023,21 @@ def _plots(doc, out_dir):
     return ["recall_precision.png", "repeatability.png", "vo_trajectory.png", "vo_errors.png"]
 
 
-def write_outputs(doc, out_dir):
-    """Write the CSV, JSON and PNG files of a results document into ``out_dir``."""
-    out_dir = Path(out_dir)
+def _make_dir(path, what="output directory"):
+    path = Path(path)
     try:
-        out_dir.mkdir(parents=True, exist_ok=True)
+        path.mkdir(parents=True, exist_ok=True)
     except (FileExistsError, NotADirectoryError):
-        raise EvalError(f"cannot use output directory {str(out_dir)!r}: it or a parent is "
+        raise EvalError(f"cannot use {what} {str(path)!r}: it or a parent is "
                         f"not a directory") from None
     except OSError as e:
-        raise EvalError(f"cannot create output directory {str(out_dir)!r}: "
-                        f"{e.strerror or e}") from None
+        raise EvalError(f"cannot create {what} {str(path)!r}: {e.strerror or e}") from None
+    return path
+
+
+def write_outputs(doc, out_dir):
+    """Write the CSV, JSON and PNG files of a results document into ``out_dir``."""
+    out_dir = _make_dir(out_dir)
     _write_csv(out_dir / "pairs.csv", doc["pairs"])
     _write_csv(out_dir / "vo.csv", doc["vo"])
     _write_csv(out_dir / "summary.csv", doc["summary"])
@@ -1060,8 +1064,7 @@ def write_report(doc, out_dir, output, command):
     """Write the Markdown report of ``doc`` to ``output`` and copy the plots of ``out_dir``
     beside it under ``evaluation/``. Returns ``output``."""
     output = Path(output)
-    figures = output.parent / "evaluation"
-    figures.mkdir(parents=True, exist_ok=True)
+    figures = _make_dir(output.parent / "evaluation", "report folder")
     for name in ("recall_precision.png", "repeatability.png", "vo_trajectory.png",
                  "vo_errors.png"):
         shutil.copyfile(Path(out_dir) / name, figures / name)
@@ -1422,6 +1425,11 @@ def run(args, config, command=None):
         raise EvalError(f"unknown method {unknown[0]!r}; methods are {', '.join(METHODS)}")
     for spec in args.images:
         load_image(spec)                   # a missing image fails before any work
+    _make_dir(args.out)                    # and so does an unusable output folder
+    if args.report is not None:
+        if args.report.is_dir():
+            raise EvalError(f"report {str(args.report)!r} is a directory")
+        _make_dir(args.report.parent / "evaluation", "report folder")
     if args.frames < 2:
         raise EvalError(f"--frames must be at least 2, not {args.frames}")
     doc = run_eval(config, methods=args.methods, nfeatures=args.nfeatures, images=args.images,

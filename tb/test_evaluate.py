@@ -204,8 +204,12 @@ def test_cli_quick_run_writes_everything(tmp_path, capsys):
     (["--frames", "1"], "--frames must be at least 2"),
     (["--nfeatures", "0"], "positive integer"),
     (["--set", "angle_bins=2"], "angle_bins"),
+    (["-o", "FILE/out"], "not a directory"),
+    (["--report", "FILE/doc.md"], "not a directory"),
 ])
 def test_cli_bad_input(tmp_path, capsys, argv, fragment):
+    (tmp_path / "file").write_text("")
+    argv = [a.replace("FILE", str(tmp_path / "file")) for a in argv]
     status = cli.main(["eval", "--quick", "--no-progress", "-o", str(tmp_path / "e")] + argv)
     _, err = capsys.readouterr()
     lines = err.strip().splitlines()
