@@ -233,13 +233,14 @@ def strongest(features, n, *, among=None):
     return idx[order[:n]].astype(np.intp)
 
 
-# -- rotation matching (seed paper 002, Table III) ------------------------------------------------
+# -- rotation matching (HcveAcc, Table III; docs/bibliography.md) ---------------------------------
 
 def rotation_error(image, config, theta, *, keypoints=500, tolerance=3.0, extract=None):
     """Matching error between a photograph and its copy rotated by ``theta`` degrees.
 
-    The protocol of seed paper 002's Table III (500 keypoints, angle discretisation against the
-    rate of wrong matches; a discretisation of D degrees is ``angle_bins = 360 / D``):
+    The rotation protocol, after Table III of "HcveAcc: A High-Performance and Energy-Efficient
+    Accelerator for Tracking Task in VSLAM System" (500 keypoints, angle discretisation against
+    the rate of wrong matches; a discretisation of D degrees is ``angle_bins = 360 / D``):
 
     1. ``rotated, A = rotate(image, theta)`` (counter-clockwise on screen, about the centre).
     2. Keypoints of both images with ``extract``.
@@ -356,7 +357,7 @@ def describe_at(image, config, x, y):
 def descriptor_rotation_error(image, config, theta, *, keypoints=500, extract=None):
     """Matching error of the descriptors alone, keypoints carried over by the true rotation.
 
-    The reading of seed paper 002's Table III that isolates the descriptor generator (its
+    The reading of HcveAcc's Table III that isolates the descriptor generator (its
     experiment evaluates "DG accuracy", the descriptor hardware, for each angle
     discretisation): detection is taken out of the comparison.
 

@@ -4,7 +4,8 @@
 Both run in this process on the same frame; each figure is the median of --runs runs after one
 warm-up. cv2.ORB is asked for as many features as it can find (nfeatures=100000, FAST score,
 threshold 20, edge 31), so it computes as many descriptors as the model does; the line
-"cv2.ORB default" is the 500-feature default for scale. The target (SPEC) is model <= 5x ORB.
+"cv2.ORB default" is the 500-feature default for scale. The target (``docs/spec.md``) is
+model <= 5x ORB.
 
     python scripts/bench_model.py [--image skimage:astronaut] [--runs 15] [--set k=v ...]
 """

@@ -7,8 +7,8 @@ and three baselines while the core takes a pixel every cycle: the simulator with
 per cycle, with one edge await per cycle, and with an await, a read and a write per cycle
 (the lean driver's least work). The split between them says what limits the speed. Verilator
 streams a VGA frame (scikit-image's astronaut, 640 x 480, ``cv2.INTER_AREA``, default
-configuration); Icarus a 64 x 64 crop (border 21, cells of 16). The SPEC's targets: at least
-30 000 cycles/s and a VGA frame within 20 s on Verilator.
+configuration); Icarus a 64 x 64 crop (border 21, cells of 16). The targets of ``docs/spec.md``:
+at least 30 000 cycles/s and a VGA frame within 20 s on Verilator.
 
 Builds go to ``sim_build/top-<name>-<sim>/`` (the folders of ``tb/test_cocotb_top.py``), so a
 warm build is reused; ``--cold`` deletes the folder first to time a build from scratch.

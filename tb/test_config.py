@@ -1,6 +1,6 @@
 """Tests of ``orbacc.model.OrbConfig``: defaults, validation, files, overrides, derived values.
 
-The expected values come from ``/work/shared/SPEC.md`` (defaults) and from the docstrings of
+The expected values come from ``docs/spec.md`` (defaults) and from the docstrings of
 ``model/config.py`` (ranges and derived parameters), never from running the code under test.
 """
 

@@ -337,7 +337,7 @@ def lut_on_float_blur(image, config):
 
 @pytest.mark.parametrize("bins", [32, 360])
 def test_descriptor_distance_zero_with_opencv_blur(bins):
-    # SPEC: the LUT row of a bin is OpenCV's pattern steered to the bin's angle, and the float
+    # docs/spec.md: a bin's LUT row is OpenCV's pattern steered to the bin's angle, and the float
     # blur is cv2.ORB's; so OpenCV given the bin angle reproduces the descriptors bit for bit.
     config = cfg(angle_bins=bins)
     c = metrics.descriptor_comparison(photo(), config, extract=lut_on_float_blur)

@@ -240,7 +240,7 @@ def test_fast_segment_test_brute_force(arc):
 
 # -- moments ----------------------------------------------------------------------------------
 
-SPEC_HALF_WIDTHS = (15, 15, 15, 15, 14, 14, 14, 13, 13, 12, 11, 10, 9, 8, 6, 3)   # SPEC.md
+SPEC_HALF_WIDTHS = (15, 15, 15, 15, 14, 14, 14, 13, 13, 12, 11, 10, 9, 8, 6, 3)   # docs/spec.md
 
 
 def brute_moments(img, y, x):

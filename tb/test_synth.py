@@ -369,7 +369,7 @@ def test_full_core_default(target):
     """
     r = synth.synthesize(OrbConfig(), target, pnr=False)
     assert r["config"] == OrbConfig().to_dict()
-    assert r["dsp"] == 0                                        # SPEC: shift-add only
+    assert r["dsp"] == 0                                        # docs/spec.md: shift-add only
     assert r["ff"] > 10000 and r["bram_bits"] > 600_000
     assert {m["name"] for m in r["memories"] if m["mapped_to"] == "bram"} >= {
         "raw_lines.mem", "blur_lines.mem", "score_lines.mem"}
