@@ -227,8 +227,21 @@ def _locked(build_dir):
             fcntl.flock(lock, fcntl.LOCK_UN)
 
 
+#: Verilator build options that give every variable without an initial value (a block RAM's
+#: read register, say) and every explicit ``x`` a value drawn at run time from the seed of
+#: :func:`_verilator_run_args`, so that a result that depended on power-up contents would
+#: change with the seed.
+VERILATOR_RANDOM_INIT = ("--x-assign", "unique", "--x-initial", "unique")
+
+
 def _verilator_build_args():
-    return [str(resources.files("orbacc.sim") / "waivers.vlt"), "--public-depth", "1"]
+    return [str(resources.files("orbacc.sim") / "waivers.vlt"), "--public-depth", "1",
+            *VERILATOR_RANDOM_INIT]
+
+
+def _verilator_run_args(seed):
+    """Run-time options of a Verilator build: random initial values from ``seed``."""
+    return ["+verilator+rand+reset+2", f"+verilator+seed+{int(seed)}"]
 
 
 @contextlib.contextmanager
@@ -251,14 +264,17 @@ def _verilator_make_flags():
             os.environ["MAKEFLAGS"] = old
 
 
-def _run_core_test(sim, source, build_dir, args, testcase):
+def _run_core_test(sim, source, build_dir, args, testcase, seed=1):
     """Run one test of :mod:`orbacc.sim.cocotb_core` on the core in ``build_dir``, with the
-    Verilator build settings above when ``sim`` is Verilator."""
+    Verilator build settings above (and random initial values from ``seed``) when ``sim`` is
+    Verilator."""
     flags = _verilator_make_flags() if sim == "verilator" else contextlib.nullcontext()
+    verilator = sim == "verilator"
     with flags:
         return runner.run_cocotb(
             sim, TOPLEVEL, [source], TEST_MODULE, build_dir, args=args,
-            build_args=_verilator_build_args() if sim == "verilator" else (),
+            build_args=_verilator_build_args() if verilator else (),
+            test_args=_verilator_run_args(seed) if verilator else (),
             testcase=testcase)
 
 
@@ -301,7 +317,7 @@ def _read_beats(path, frames):
 
 def run_frames(frames, config, sim="verilator", *, build_dir=None, names=None, thresholds=None,
                driver="lean", valid_duty=1.0, ready_duty=1.0, seed=0, check=False,
-               icarus_prune=True):
+               icarus_prune=True, init_seed=1):
     """Stream frames back to back through the generated core in cocotb.
 
     Parameters
@@ -330,6 +346,8 @@ def run_frames(frames, config, sim="verilator", *, build_dir=None, names=None, t
     icarus_prune : bool
         Simulate :func:`icarus_source` of the Verilog on Icarus (the default), rather than the
         generator's text as it is (about five times slower there).
+    init_seed : int
+        Verilator: seed of the random initial values (:data:`VERILATOR_RANDOM_INIT`).
 
     Returns
     -------
@@ -373,7 +391,7 @@ def run_frames(frames, config, sim="verilator", *, build_dir=None, names=None, t
                 "check": check, "output": str(output)}
         if thresholds is not None:
             args["thresholds"] = [[int(h), int(lo)] for h, lo in thresholds]
-        run = _run_core_test(sim, source, build_dir, args, "test_core_frames")
+        run = _run_core_test(sim, source, build_dir, args, "test_core_frames", init_seed)
         beats = _read_beats(output, len(frames))
     return FramesRun(sim=sim, build_dir=build_dir, beats=beats, metrics=run.metrics,
                      generate_seconds=generate_seconds, build_seconds=run.build_seconds,
@@ -381,7 +399,7 @@ def run_frames(frames, config, sim="verilator", *, build_dir=None, names=None, t
 
 
 def run_cycles(beats, config, sim="verilator", valid=None, ready=None, *, build_dir=None,
-               check=True):
+               check=True, records=False, init_seed=1):
     """Drive a beat stream through the generated core with the source rule of
     :mod:`orbacc.model.cycles` and return when things happened.
 
@@ -396,11 +414,16 @@ def run_cycles(beats, config, sim="verilator", valid=None, ready=None, *, build_
     check : bool
         Also assert, inside the simulation, that the timeline equals
         :func:`orbacc.model.cycles.simulate` (failing with the first difference).
+    records : bool
+        Also return the output beats, ``(tdata, tlast)`` per frame (footer last), as
+        :func:`run_frames` does.
+    init_seed : int
+        Verilator: seed of the random initial values.
 
     Returns
     -------
-    orbacc.model.cycles.Timeline
-        With the run's measurements as the attribute ``simulation``.
+    orbacc.model.cycles.Timeline, or (Timeline, list of list of (int, bool)) with ``records``
+        The timeline has the run's measurements as the attribute ``simulation``.
     """
     from orbacc.model import cycles as cycle_model
 
@@ -424,11 +447,15 @@ def run_cycles(beats, config, sim="verilator", valid=None, ready=None, *, build_
         out = build_dir / "timeline.json"
         out.unlink(missing_ok=True)
         args["timeline"] = str(out)
-        run = _run_core_test(sim, source, build_dir, args, "test_core_cycles")
+        if records:
+            args["output"] = str(build_dir / "beats.jsonl")
+            Path(args["output"]).unlink(missing_ok=True)
+        run = _run_core_test(sim, source, build_dir, args, "test_core_cycles", init_seed)
         timeline = cycle_model.Timeline.from_dict(json.loads(out.read_text()))
+        beats_out = _read_beats(args["output"], footers) if records else None
     timeline.simulation = {"simulator": sim, **run.metrics,
                            "build_seconds": run.build_seconds, "run_seconds": run.test_seconds}
-    return timeline
+    return (timeline, beats_out) if records else timeline
 
 
 def simulator_baseline(config, sim="verilator", *, build_dir=None, cycles=20000):

@@ -617,11 +617,16 @@ class CoreTB:
 
     def write_output(self, path):
         """Write the beats received as JSON lines."""
-        digits = -(-records.BEAT_BITS // 4)
-        with open(path, "w") as out:
-            for b in self.received:
-                out.write(f'{{"frame": {b.frame}, "tdata": "{b.tdata:0{digits}x}", '
-                          f'"tlast": {int(b.tlast)}, "cycle": {b.cycle}}}\n')
+        _write_beats(path, self.received)
+
+
+def _write_beats(path, beats):
+    """Write :class:`Beat` s as JSON lines (``orbacc.sim.backends`` reads them)."""
+    digits = -(-records.BEAT_BITS // 4)
+    with open(path, "w") as out:
+        for b in beats:
+            out.write(f'{{"frame": {b.frame}, "tdata": "{b.tdata:0{digits}x}", '
+                      f'"tlast": {int(b.tlast)}, "cycle": {b.cycle}}}\n')
 
 
 @cocotb.test()
@@ -701,7 +706,7 @@ class CycleDriver(_Task):
         Filled in when :attr:`done` is set (``peaks`` read from the ``status`` port).
     """
 
-    def __init__(self, dut, config, beats, valid, ready, footers, limit):
+    def __init__(self, dut, config, beats, valid, ready, footers, limit, records=False):
         from orbacc.hw.top import status_layout
 
         self._dut = dut
@@ -714,6 +719,8 @@ class CycleDriver(_Task):
         self.done = Event()
         self.stuck = False
         self.timeline = None
+        #: The output beats (:class:`Beat`), when asked for with ``records=True``.
+        self.records = [] if records else None
 
     async def _run(self):
         dut = self._dut
@@ -721,6 +728,8 @@ class CycleDriver(_Task):
                                                     dut.s_axis__tlast, dut.s_axis__tvalid,
                                                     dut.s_axis__tready)
         m_valid, m_last, m_ready = dut.m_axis__tvalid, dut.m_axis__tlast, dut.m_axis__tready
+        m_data = dut.m_axis__tdata
+        keep = self.records is not None
         beats, valid, ready = self._beats, self._valid, self._ready
         n = len(beats)
         edge = RisingEdge(dut.clk)
@@ -760,6 +769,8 @@ class CycleDriver(_Task):
             if r and m_valid.value:
                 last = bool(m_last.value)
                 outputs.append((cycle, last))
+                if keep:
+                    self.records.append(Beat(footers, int(m_data.value), last, cycle))
                 footers += last
             cycle += 1
         await Timer(1, "ns")                # the registers after the last edge
@@ -780,7 +791,8 @@ async def test_core_cycles(dut):
 
     Arguments: ``config``, ``beats`` (``.npy`` of ``(pixel, tuser, tlast)`` rows),
     ``valid``/``ready`` (:func:`orbacc.model.cycles.pattern_dict`, or null), ``footers``
-    (complete frames in the stream), ``timeline`` (JSON output), ``check``.
+    (complete frames in the stream), ``timeline`` (JSON output), ``check``, and optionally
+    ``output`` (the output beats as JSON lines).
     """
     import json
 
@@ -809,7 +821,8 @@ async def test_core_cycles(dut):
     dut.rst.value = 1
     await ClockCycles(dut.clk, 2)
     dut.rst.value = 0
-    driver = CycleDriver(dut, config, beats, valid, ready, int(args["footers"]), limit)
+    driver = CycleDriver(dut, config, beats, valid, ready, int(args["footers"]), limit,
+                         records=bool(args.get("output")))
     unknown = UnknownWatch(dut)
     started = time.perf_counter()
     unknown.start()
@@ -819,6 +832,8 @@ async def test_core_cycles(dut):
     seconds = time.perf_counter() - started
     got = driver.timeline
     Path(args["timeline"]).write_text(json.dumps(got.to_dict()))
+    if driver.records is not None:
+        _write_beats(args["output"], driver.records)
     write_metrics({"cycles": got.cycles, "seconds": seconds,
                    "cycles_per_second": got.cycles / max(seconds, 1e-9),
                    "model_seconds": model_seconds})

@@ -48,6 +48,13 @@ MUTANTS = [
     Mutant("errors_cleared_at_sof", "video", "m.d.sync += discard.eq(0)\n",
            "m.d.sync += [discard.eq(0), self.errors.eq(0)]\n", "video",
            "bit 2 of beats dropped before a start of frame is lost at that start of frame"),
+    Mutant("sof_tlast_ignored", "video", "            with m.If(tlast):\n",
+           "            with m.If(tlast & 0):\n", "video",
+           "tlast on the start-of-frame beat is ignored (the line goes on at x = 1)"),
+    Mutant("held_thresholds_late", "video",
+           "start_frame(held_pixel, held_tlast, held_t_high, held_t_low)",
+           "start_frame(held_pixel, held_tlast, self.threshold_high, self.threshold_low)",
+           "video", "a held start of frame takes the thresholds of the cycle it begins in"),
 ]
 
 

@@ -99,10 +99,19 @@ class VideoProof(Elaboratable):
         p.asserts((errors_cleared == 0) | prev["frame_done"],
                   "error bits stay set until frame_done (they reach the footer)")
 
-        # -- thresholds are sampled with the start of frame --------------------------------------
-        t_low_in = prev["threshold_low"] if c.cell_size else prev["threshold_high"]
-        p.asserts(~prev["sof"] | ((dut.t_high == prev["threshold_high"]) & (dut.t_low == t_low_in)),
-                  "thresholds: sampled at the start of frame")
+        # -- thresholds are sampled when the start-of-frame beat is accepted ---------------------
+        # Also an early start, which waits (held) while the frame before it is padded: its
+        # thresholds are the ports' values of the cycle it was accepted in, as is its tlast.
+        sof_beat = beat & axis.tuser[0]
+        sof_t_high = Signal(8, name="spec_sof_threshold_high")
+        sof_t_low = Signal(8, name="spec_sof_threshold_low")
+        sof_tlast = Signal(name="spec_sof_tlast")
+        with m.If(sof_beat):
+            m.d.sync += [sof_t_high.eq(dut.threshold_high),
+                         sof_t_low.eq(dut.threshold_low if c.cell_size else dut.threshold_high),
+                         sof_tlast.eq(axis.tlast)]
+        p.asserts(~prev["sof"] | ((dut.t_high == sof_t_high) & (dut.t_low == sof_t_low)),
+                  "thresholds: those of the cycle the start-of-frame beat was accepted in")
         p.asserts(prev["sof"] | ((dut.t_high == prev["t_high"]) & (dut.t_low == prev["t_low"])),
                   "thresholds: stable within a frame")
 
@@ -142,6 +151,12 @@ class VideoProof(Elaboratable):
         with m.If(dut.frame_done):
             m.d.sync += [in_frame.eq(0), complete.eq(0)]
 
+        # -- tlast on the start-of-frame beat ends a one-pixel line (width >= 64) ----------------
+        p.asserts(~(prev["sof"] & sof_tlast) | (state["Pad"] & discard & dut.errors[0]),
+                  "a start of frame with tlast: a short line (bit 0), padded, the rest dropped")
+        p.asserts(~(prev["sof"] & ~sof_tlast) | state["Frame"],
+                  "a start of frame without tlast: its line goes on")
+
         # -- invariants tying the model to the FSM (make the above inductive) ----------------------
         p.asserts(~(state["Frame"] | state["Pad"]) | (in_frame & ~complete & (nx == sx) & (ny == sy)
                                                      & (sx < w) & (sy < h)),
@@ -154,6 +169,10 @@ class VideoProof(Elaboratable):
                   "invariant: Done after the flush")
         p.asserts(~state["Wait"] | (~in_frame & ~complete), "invariant: Wait outside a frame")
         p.asserts(~held | ~discard, "invariant: no discard while a start of frame is held")
+        p.asserts(~held | ((probe["held_t_high"] == sof_t_high)
+                           & ((probe["held_t_low"] == sof_t_low) if c.cell_size else 1)
+                           & (probe["held_tlast"] == sof_tlast)),
+                  "invariant: the held start keeps its beat's thresholds and tlast")
         p.asserts(~held | dut.errors[1] | state["Wait"], "invariant: held implies bit 1")
         p.asserts(~discard | state["Wait"] | dut.errors[0], "invariant: discard implies bit 0")
         p.asserts(~(discard & state["Wait"]) | footer_bit0,
@@ -162,6 +181,10 @@ class VideoProof(Elaboratable):
         p.covers(dropped & dut.errors[2], "a beat dropped before a start of frame")
         p.covers(state["Pad"] & held, "an early start of frame held, frame padded")
         p.covers(state["Pad"] & discard, "a broken line, frame padded")
+        p.covers(prev["sof"] & sof_tlast, "a start of frame with tlast")
+        p.covers(held & sof_tlast & state["Pad"], "an early start of frame with tlast, held")
+        p.covers(held & (dut.threshold_high != sof_t_high),
+                 "the thresholds change while an early start of frame is held")
         if self.false_property:
             # Deliberately false: beats before a start of frame are dropped (and flagged).
             p.asserts(~(beat & ~dut.en), "FALSE: every accepted beat is a pixel")
