@@ -39,7 +39,8 @@ from . import cells, fast, nms, video
 from .gaussian import blur
 
 __all__ = ["Duty", "Sequence", "duty", "pattern_from_dict", "pattern_dict", "Timeline",
-           "simulate", "pipeline_timing", "frame_period", "footer_latency", "first_difference"]
+           "simulate", "pipeline_timing", "frame_period", "footer_latency", "footer_latency_bound",
+           "first_difference"]
 
 _EVENT_DEPTH = 4
 _OUT_DEPTH = 8
@@ -236,6 +237,15 @@ def footer_latency(config):
     flat = np.zeros((side, side), np.uint8)
     timeline = simulate(video.beats_of(flat), small)
     return timeline.outputs[-1][0] - timeline.inputs[-1]
+
+
+def footer_latency_bound(config):
+    """Most cycles from the last pixel of a frame to its footer while ``m_axis.tready`` stays
+    high: :func:`footer_latency` plus one cycle per record still to be emitted, which are at
+    most those of the last two bands (the band before the last may close only a line and the
+    flush before the frame ends, and each band holds at most ``band_depth`` records). With the
+    output held back the footer waits for it, without bound."""
+    return footer_latency(config) + 2 * config.band_depth
 
 
 def _queue_peak(ky, kx, config, t):

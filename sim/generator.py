@@ -59,6 +59,12 @@ def manifest(config, text):
             "cycles_per_frame": cycles.frame_period(config),
             "cycles_per_frame_note": "back to back, no stall: width*height + flush + 1",
             "footer_latency_cycles": cycles.footer_latency(config),
+            "footer_latency_max_cycles": cycles.footer_latency_bound(config),
+            "footer_latency_note": "cycles from the last pixel to the footer: the minimum, "
+                                   "when the last two bands hold no record; at most the "
+                                   "maximum (one more cycle per record still to be emitted) "
+                                   "while m_axis__tready stays high; a sink that holds "
+                                   "tready low delays the footer without bound",
             "throughput": "one pixel per cycle while the output takes every beat; the input "
                           "stalls only for the flush after each frame, and when the bank of a "
                           "band is still being emitted as the description reaches the band "

@@ -7,7 +7,7 @@ from importlib import resources
 
 import pytest
 
-from orbacc.model import OrbConfig, cycles, records
+from orbacc.model import OrbConfig, cycles, records, video
 from orbacc.sim.cli import main
 from orbacc.sim.generator import TOP_NAME
 
@@ -40,6 +40,22 @@ def test_manifest(generated):
     assert m["pipeline"]["latency_cycles"] > 0
     assert m["pipeline"]["cycles_per_frame"] == cycles.frame_period(OrbConfig().with_overrides(SMALL))
     assert m["pipeline"]["footer_latency_cycles"] > m["pipeline"]["flush"]
+
+
+@pytest.mark.parametrize("size,cell", [((64, 64), 16), ((72, 66), 16), ((168, 124), 32)])
+def test_footer_latency_bounds(size, cell):
+    """The manifest's footer latencies bound what the cycle model (held equal to the RTL by
+    the cocotb cycle tests) gives on the densest frame NMS allows, which exceeds the minimum."""
+    from test_cocotb_top import make_frame
+
+    config = OrbConfig(width=size[0], height=size[1], border=21, cell_size=cell)
+    low, high = cycles.footer_latency(config), cycles.footer_latency_bound(config)
+    for name in ("lattice", "noise", "black"):
+        timeline = cycles.simulate(video.beats_of(make_frame(name, config)), config)
+        latency = timeline.outputs[-1][0] - timeline.inputs[-1]
+        assert low <= latency <= high, name
+        if name == "lattice":
+            assert latency > low
 
 
 @pytest.mark.parametrize("extra", [[], ["cell_size=0"]], ids=["cells16", "cells0"])
