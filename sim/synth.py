@@ -30,7 +30,10 @@ Flows (:func:`yosys_script`, :func:`nextpnr_args`; the tools are the PyPI packag
 The Yosys run of either target is split at its memory-mapping label (``-run :map_memory`` / ``-run
 map_memory:``, the same commands as one run) to dump the inferred memories (``$mem_v2``
 cells) before they are mapped; with ``memory_libmap``'s log this gives, for each memory, its
-size and where it went (block RAM, LUT RAM or flip-flops).
+size and where it went (block RAM, LUT RAM or flip-flops). The dump, the memory cells of a
+``stat`` taken with it and the log must name the same memories, else :class:`SynthError` (a
+Yosys whose dump or log format the parser does not read stops the run rather than reporting 0
+memory bits).
 
 How each number is counted, from the final ``stat -json`` cell histogram (``cells``):
 
@@ -109,7 +112,7 @@ ECP5_FREQ_MHZ = 100
 #: Seed of nextpnr's placer (results are deterministic for one seed and tool version).
 SEED = 1
 #: Version of the result format and parsing; part of the cache key.
-CACHE_VERSION = 2
+CACHE_VERSION = 3
 #: Top module of the ECP5 timing harness (:func:`harness_verilog`).
 HARNESS = "orbacc_harness"
 
@@ -131,10 +134,11 @@ class SynthError(RuntimeError):
 def yosys_script(target, top, source="design.v"):
     """Return the Yosys script of ``target`` for module ``top`` of the Verilog file ``source``.
 
-    It writes ``memories.il`` (the inferred memories, before mapping), ``stat.json`` (the
-    final cell histogram) and, for ``ecp5``, ``netlist.json`` for nextpnr: there the top is
-    :data:`HARNESS`, read from ``harness.v`` (:func:`harness_verilog`), with ``top`` inside it
-    as a module of its own.
+    It writes ``memories.il`` (the inferred memories, before mapping), ``premap.json`` (the
+    cell histogram at that point, whose memory cells :func:`_memories` checks the dump
+    against), ``stat.json`` (the final cell histogram) and, for ``ecp5``, ``netlist.json``
+    for nextpnr: there the top is :data:`HARNESS`, read from ``harness.v``
+    (:func:`harness_verilog`), with ``top`` inside it as a module of its own.
     """
     _check_target(target)
     sources = [source]
@@ -147,6 +151,7 @@ def yosys_script(target, top, source="design.v"):
     lines = [f"read_verilog {name}" for name in sources]
     lines += [f"{synth} -run :{label}",
               "tee -q -o memories.il dump t:$mem_v2",
+              "tee -q -o premap.json stat -json",
               f"{synth} -run {label}:",
               "tee -q -o stat.json stat -json"]
     if target == "ecp5":
@@ -476,15 +481,44 @@ def _critical_path(report, clock):
             "logic_steps": sum(1 for s in steps if s.get("type") == "logic")}
 
 
-_MEM_CELL = re.compile(r"^\s*cell \$mem_v2 (\S+)\n(.*?)^\s*end$", re.MULTILINE | re.DOTALL)
+# A cell line is ``cell $mem_v2 \mem`` up to Yosys 0.70, and from 0.71 on
+# ``cell $mem_v2 $pub@1110  # \mem`` (a numbered name, then the source name as a comment):
+# anything may follow the name.
+_MEM_CELL = re.compile(r"^[ \t]*cell \$mem_v2 (\S+)[^\n]*\n(.*?)^[ \t]*end$",
+                       re.MULTILINE | re.DOTALL)
+# Any memory cell line, whatever follows: counted to catch cells the parser above misses.
+_ANY_MEM_CELL = re.compile(r"^[ \t]*cell (\$mem\w*) ", re.MULTILINE)
 _PARAM = re.compile(r"^\s*parameter \\(MEMID|WIDTH|SIZE|RD_PORTS|WR_PORTS) (\"(?:[^\"\\]|\\.)*\"|\S+)",
                     re.MULTILINE)
 _MAPPED = re.compile(r"^mapping memory (\S+) via (\S+)$", re.MULTILINE)
 _FF_MAPPED = re.compile(r"^using FF mapping for memory (\S+)$", re.MULTILINE)
 
 
-def _memories(dump_text, log_text, top):
-    """The inferred memories: name, width, depth, bits, ports and where they were mapped."""
+def _memory_cells(stat):
+    """``{type: count}`` of the memory cells (``$mem``, ``$mem_v2``, ...) in a ``stat -json``."""
+    found = {}
+    for module in (stat.get("modules") or {}).values():
+        for cell, n in (module.get("num_cells_by_type") or {}).items():
+            if re.fullmatch(r"\$mem(_v\d+)?", cell) and n:
+                found[cell] = found.get(cell, 0) + n
+    return found
+
+
+def _memories(dump_text, log_text, top, premap_cells=None):
+    """The inferred memories: name, width, depth, bits, ports and where they were mapped.
+
+    ``dump_text`` is the RTLIL dump of the ``$mem_v2`` cells before mapping, ``log_text``
+    Yosys's log (``memory_libmap`` names each memory and its mapping) and ``premap_cells`` the
+    memory cells of the ``stat -json`` taken with the dump (:func:`_memory_cells`).
+
+    Raises
+    ------
+    SynthError
+        If the three do not tell the same memories: a cell the dump parser does not read,
+        a memory of the stat or of the log missing from the dump, or a memory of the dump that
+        the log does not map. A change of Yosys's dump or log format then stops the run
+        instead of reporting 0 memory bits.
+    """
     kinds = {}
     for name, cell in _MAPPED.findall(log_text):
         kinds[name] = ("lutram" if "LUTRAM" in cell or "DPR16X4" in cell
@@ -503,6 +537,28 @@ def _memories(dump_text, log_text, top):
                     "write_ports": int(params.get("WR_PORTS", 0)),
                     "mapped_to": kind, "via": cell})
     out.sort(key=lambda m: (-m["bits"], m["name"]))
+
+    def fail(what):
+        raise SynthError(f"memory report of Yosys not understood: {what}; this Yosys version's "
+                         f"dump or log format differs from the parser's (sim/synth.py _memories)")
+    dumped = _ANY_MEM_CELL.findall(dump_text)
+    if len(dumped) != len(out):
+        fail(f"the dump has {len(dumped)} memory cells ({', '.join(sorted(set(dumped)))}), "
+             f"the parser read {len(out)}")
+    if premap_cells is not None and sum(premap_cells.values()) != len(out):
+        fail(f"the stat before mapping counts {sum(premap_cells.values())} memory cells "
+             f"({', '.join(f'{n} {c}' for c, n in sorted(premap_cells.items()))}), "
+             f"the dump {len(out)}")
+    names = {f"{top}.{m['name']}" for m in out}
+    missing = sorted(set(kinds) - names)
+    if missing:
+        fail(f"memory_libmap maps memories missing from the dump: {', '.join(missing[:3])}"
+             f"{f' and {len(missing) - 3} more' if len(missing) > 3 else ''}")
+    unmapped = sorted(m["name"] for m in out if m["mapped_to"] is None)
+    if unmapped:
+        fail(f"memory_libmap's log does not say where these memories went: "
+             f"{', '.join(unmapped[:3])}"
+             f"{f' and {len(unmapped) - 3} more' if len(unmapped) > 3 else ''}")
     return out
 
 
@@ -618,7 +674,7 @@ def synthesize_verilog(text, top, target, *, cache_dir=None, force=False, log=No
     ValueError
         If ``target`` is not one of :data:`TARGETS`.
     SynthError
-        If a tool is missing, fails or times out.
+        If a tool is missing, fails or times out, or its memory report is not understood.
     """
     _check_target(target)
     stage_seconds = {}
@@ -662,13 +718,18 @@ def synthesize_verilog(text, top, target, *, cache_dir=None, force=False, log=No
                                           timeout=timeout)}
             stat = json.loads((work / "stat.json").read_text())
             log_text = (work / "yosys.log").read_text(errors="replace")
+            # Before nextpnr: a memory report that cannot be read stops the run at once.
+            premap = _memory_cells(json.loads((work / "premap.json").read_text()))
+            try:
+                memories = _memories((work / "memories.il").read_text(), log_text, top, premap)
+            except SynthError as error:
+                raise SynthError(f"{error} (log: {log_path})") from None
             if pnr:
                 runs["nextpnr"] = _run_checked("nextpnr-ecp5", nextpnr + nextpnr_args(),
                                                cwd=work, log_path=log_path,
                                                tool_log="nextpnr.log", timeout=timeout)
                 pnr_log = (work / "nextpnr.log").read_text(errors="replace")
                 report = json.loads((work / "report.json").read_text())
-            memories_il = (work / "memories.il").read_text()
         except SynthError as error:
             if log is None:
                 kept = path.parent / "logs" / f"{target}-{key[:24]}.log"
@@ -693,7 +754,6 @@ def synthesize_verilog(text, top, target, *, cache_dir=None, force=False, log=No
         resources["harness_lut4"] = _ecp5_resources(harness)["lut4"]
         if pnr:
             resources.update(_ecp5_pnr(pnr_log, report))
-    memories = _memories(memories_il, log_text, top)
     result = {
         "target": target, "device": DEVICES[target], "top": top, "config": None, "pnr": pnr,
         **resources,

@@ -2,7 +2,9 @@
 
 The default tests synthesize small designs (an 8-bit accumulator written here, a 16x16
 multiplier, a line buffer, the shift-add Gaussian blur of ``hw/gaussian.py``) whose counts are
-known or bounded, so a wrong cell classification fails. Each cache folder is the test's own.
+known or bounded, so a wrong cell classification fails. The memory report's parser is tested
+on the dump forms of Yosys 0.70 and 0.71, and it must raise when the dump, the stat before
+mapping and memory_libmap's log disagree. Each cache folder is the test's own.
 The full core at 640x480 is marked ``slow`` (minutes per target; figures in
 ``docs/synthesis.md``).
 """
@@ -203,6 +205,65 @@ def test_line_buffer_memory(cache, target):
         assert r["ebr"] == r["cells"]["DP16KD"] > 0 and r["pnr_utilization"]["DP16KD"] == r["ebr"]
         # Distributed RAM is 6 LUT4s per DPR16X4 in nextpnr's count too.
         assert r["pnr_lut4"] == r["lut4"] + r["harness_lut4"]
+
+
+# The memory report: one line-buffer memory as each Yosys version dumps and logs it (the cell
+# line changed in 0.71: a numbered name, then the source name as a comment).
+_DUMP_BODY = ("    parameter \\MEMID \"\\\\mem\"\n    parameter \\WIDTH 48\n"
+              "    parameter \\OFFSET 0\n    parameter \\SIZE 640\n    parameter \\ABITS 10\n"
+              "    parameter \\RD_PORTS 1\n    parameter \\WR_PORTS 1\n"
+              "    connect \\RD_CLK \\clk\n  end\n")
+DUMP_070 = "\n\n  attribute \\src \"design.v:71.14-71.17\"\n  cell $mem_v2 \\mem\n" + _DUMP_BODY
+DUMP_071 = ("\n\n  attribute \\src \"design.v:71.14-71.17\"\n  cell $mem_v2 $pub@1110  # \\mem\n"
+            + _DUMP_BODY)
+LOG_BRAM = ("3.1. Executing MEMORY_LIBMAP pass (mapping memories to cells).\n"
+            "mapping memory lb.mem via $__XILINX_BLOCKRAM_TDP_\n")
+MEM = {"name": "mem", "width": 48, "depth": 640, "bits": 30720, "read_ports": 1,
+       "write_ports": 1, "mapped_to": "bram", "via": "$__XILINX_BLOCKRAM_TDP_"}
+
+
+@pytest.mark.parametrize("dump", [DUMP_070, DUMP_071], ids=["yosys-0.70", "yosys-0.71"])
+def test_memory_report_formats(dump):
+    assert synth._memories(dump, LOG_BRAM, "lb", {"$mem_v2": 1}) == [MEM]
+    ff_log = "using FF mapping for memory lb.mem\n"
+    assert synth._memories(dump, ff_log, "lb")[0]["mapped_to"] == "logic"
+
+
+@pytest.mark.parametrize("dump, log, premap, message", [
+    # A memory mapped to block RAM, and a dump the parser reads nothing from (0 bits before).
+    ("", LOG_BRAM, None, r"memory_libmap maps memories missing from the dump: lb\.mem;"),
+    ("", "", {"$mem_v2": 1},
+     r"the stat before mapping counts 1 memory cells \(1 \$mem_v2\), the dump 0;"),
+    (DUMP_071.replace("$mem_v2", "$mem_v3"), LOG_BRAM, None,
+     r"the dump has 1 memory cells \(\$mem_v3\), the parser read 0;"),
+    (DUMP_071, "", None, r"memory_libmap's log does not say where these memories went: mem;"),
+    (DUMP_071, LOG_BRAM.replace("lb.mem", "lb.other"), None,
+     r"memory_libmap maps memories missing from the dump: lb\.other;"),
+    (DUMP_071 + DUMP_070, LOG_BRAM, {"$mem_v2": 1},
+     r"the stat before mapping counts 1 memory cells \(1 \$mem_v2\), the dump 2;"),
+], ids=["empty-dump-mapped", "empty-dump-stat", "unknown-cell", "unmapped", "other-name",
+        "count"])
+def test_memory_report_mismatch_fails_loudly(dump, log, premap, message):
+    with pytest.raises(synth.SynthError, match="^memory report of Yosys not understood: "
+                                               + message):
+        synth._memories(dump, log, "lb", premap)
+
+
+def test_memory_report_failure_through_synthesize(tmp_path, monkeypatch):
+    """A dump the parser cannot read stops the run before place and route, with the log kept,
+    and caches nothing."""
+    monkeypatch.setattr(synth, "_MEM_CELL", synth.re.compile(r"(?!)()()"))
+    calls = _count_tools(monkeypatch)
+    lb = _text(LineBuffer(OrbConfig(), rows=7), "lb")
+    with pytest.raises(synth.SynthError) as info:
+        synth.synthesize_verilog(lb, "lb", "ecp5", cache_dir=tmp_path)
+    assert len(calls) == 1 and calls[0][-2:] == ["-s", "synth.ys"]            # no nextpnr
+    message = str(info.value)
+    assert message.startswith("memory report of Yosys not understood: the dump has 1 memory "
+                              "cells ($mem_v2), the parser read 0;") and "\n" not in message
+    kept = next((tmp_path / "logs").glob("ecp5-*.log"))
+    assert message.endswith(f"(log: {kept})") and "MEMORY_LIBMAP" in kept.read_text()
+    assert not list(tmp_path.glob("*.json"))
 
 
 # -- cache ------------------------------------------------------------------------------------
