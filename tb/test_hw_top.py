@@ -176,6 +176,34 @@ def test_thresholds_change_at_the_next_start_of_frame():
     assert len(out[1]) != len(out[0])        # the change is visible
 
 
+def test_thresholds_of_an_early_start_of_frame():
+    """An early start of frame waits while the frame before it is padded; its thresholds are
+    those of the cycle it was accepted in, not those of the cycle its frame begins."""
+    config = OrbConfig(**BASE)
+    dut = OrbTop(config)
+    cut = 2000
+    beats = video.beats_of(FRAMES["noise"])[:cut] + video.beats_of(FRAMES["camera"])
+    late = (40, 12)
+    out, written = [], []
+
+    def before(ctx, i):
+        if i == cut + 1 and not written:           # the cycle after the start was taken
+            ctx.set(dut.threshold_high, late[0])
+            ctx.set(dut.threshold_low, late[1])
+            written.append(i)
+
+    async def bench(ctx):
+        out.extend(await drive(ctx, dut, beats, 2, before=before))
+
+    simulate(dut, bench)
+    want = extract(FRAMES["camera"], config)
+    other = extract(FRAMES["camera"], config.replace(threshold_high=late[0],
+                                                     threshold_low=late[1]))
+    assert want.records() != other.records()            # the rule is visible
+    keypoints, footer = records.decode(out[1])
+    assert footer == want.footer and keypoints == want.records()
+
+
 def test_reset_in_mid_frame_recovers():
     from amaranth.hdl import ClockDomain, Module
 
