@@ -51,6 +51,7 @@ from orbacc.hw.gaussian import PIXEL_BITS
 from orbacc.model import brief as model
 from orbacc.model.config import OrbConfig
 from orbacc.model.pattern import load_pattern
+from orbacc.model import timing as model_timing
 
 __all__ = ["SIDE", "PAIRS", "Brief"]
 
@@ -145,6 +146,7 @@ class Brief(wiring.Component):
     _STAGES = ("window", "sample", "compare")
     #: En-cycles from a column (and its tag) to the descriptor.
     LATENCY = len(_STAGES)
+    assert LATENCY == model_timing.BRIEF
 
     def __init__(self, config):
         # A rejected component was never meant to be used: silence Amaranth's unused warning.

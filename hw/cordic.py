@@ -24,6 +24,7 @@ from amaranth.lib.wiring import In, Out
 from orbacc.model import cordic as model
 from orbacc.model.config import ConfigError, OrbConfig
 from orbacc.model.moments import MOMENT_BITS
+from orbacc.model import timing as model_timing
 
 __all__ = ["Cordic"]
 
@@ -107,7 +108,7 @@ class Cordic(wiring.Component):
         Moments sampled by the rising edge of an ``en = 1`` cycle appear on ``bin`` and
         ``o_valid`` right after the ``latency``-th ``en = 1`` edge counting that one.
         """
-        return self._config.cordic_stages + 2
+        return model_timing.cordic(self._config)
 
     def elaborate(self, platform):
         m = Module()

@@ -6,6 +6,7 @@ from amaranth.lib.wiring import In, Out
 
 from ..model import fast as model_fast
 from ..model.config import PIXEL_BITS, OrbConfig
+from ..model import timing as model_timing
 
 __all__ = ["Fast"]
 
@@ -83,6 +84,7 @@ class Fast(wiring.Component):
     _STAGES = ("diff", "win2", "win4", "win8", "arc", "max4", "max1", "out")
     #: En-cycles from a ring to its flags and score.
     LATENCY = len(_STAGES)
+    assert LATENCY == model_timing.FAST
 
     def __init__(self, config):
         if not isinstance(config, OrbConfig):

@@ -18,6 +18,7 @@ from amaranth.lib.wiring import In, Out
 
 from orbacc.model import gaussian as model
 from orbacc.model.config import PIXEL_BITS, OrbConfig
+from orbacc.model import timing as model_timing
 
 __all__ = ["PIXEL_BITS", "TAPS", "csd", "Gaussian"]
 
@@ -142,6 +143,7 @@ class Gaussian(wiring.Component):
     #: En-cycles from the column of centre x+3 to the blurred pixel of centre x: the input
     #: register (the column comes from a block RAM, whose output is slow), then both passes.
     LATENCY = 1 + 2 * _PASS_STAGES
+    assert LATENCY == model_timing.GAUSSIAN
 
     def __init__(self, config):
         if not isinstance(config, OrbConfig):

@@ -21,6 +21,7 @@ from amaranth.lib.wiring import In, Out
 from amaranth.utils import ceil_log2
 
 from orbacc.model.config import OrbConfig
+from orbacc.model import timing as model_timing
 
 __all__ = ["LineBuffer", "Window"]
 
@@ -107,6 +108,7 @@ class LineBuffer(wiring.Component):
 
     #: En-cycles from input to output.
     LATENCY = 1
+    assert LATENCY == model_timing.LINE_BUFFER
 
     def __init__(self, config, rows, width=None, bits=8, *, transparent=True):
         if not isinstance(config, OrbConfig):
@@ -260,6 +262,7 @@ class Window(wiring.Component):
 
     #: En-cycles from input to output.
     LATENCY = 1
+    assert LATENCY == model_timing.WINDOW
 
     def __init__(self, rows, cols, bits=8, *, lanes=1):
         _check_count("Rows", rows, 1)

@@ -46,6 +46,7 @@ from amaranth.lib.wiring import In, Out
 from orbacc.hw.gaussian import csd
 from orbacc.model.config import PIXEL_BITS, OrbConfig
 from orbacc.model.moments import HALF_WIDTHS, MOMENT_BITS, RADIUS
+from orbacc.model import timing as model_timing
 
 __all__ = ["PIXEL", "DIAMETER", "COLUMN", "Moments"]
 
@@ -175,6 +176,7 @@ class Moments(wiring.Component):
 
     #: En-cycles from the entering column to the moments.
     LATENCY = len(_STAGES)
+    assert LATENCY == model_timing.MOMENTS
 
     def __init__(self, config):
         if not isinstance(config, OrbConfig):

@@ -5,6 +5,7 @@ from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
 from ..model.config import OrbConfig
+from ..model import timing as model_timing
 
 __all__ = ["Nms"]
 
@@ -46,6 +47,7 @@ class Nms(wiring.Component):
 
     #: En-cycles from input to output.
     LATENCY = 1
+    assert LATENCY == model_timing.NMS
 
     def __init__(self, config):
         if not isinstance(config, OrbConfig):

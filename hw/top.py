@@ -30,6 +30,8 @@ from orbacc.model import fast as model_fast
 from orbacc.model import moments as model_moments
 from orbacc.model import records
 from orbacc.model.config import PIXEL_BITS, OrbConfig
+from orbacc.model.timing import DESCRIPTION_OFFSET as _DESC
+from orbacc.model.timing import timing
 
 from .brief import Brief
 from .cells import Cells
@@ -45,8 +47,6 @@ __all__ = ["OrbTop", "timing", "status_layout"]
 
 #: Rows of the raw and blurred line buffers: the patch side (2 * 18 + 1).
 _ROWS = 2 * model_brief.REACH + 1
-#: Description centre offset from the beat at the BRIEF input: REACH + blur radius.
-_DESC = model_brief.REACH + 3
 
 
 def status_layout(config):
@@ -57,43 +57,6 @@ def status_layout(config):
         "peak_event_queue":    range(5),
         "peak_output_queue":   range(9),
     })
-
-
-def timing(config):
-    """Return the pipeline's stage numbers and delays for a configuration (a dict).
-
-    Keys: ``fast_stage``, ``fast_offset``, ``candidate_stage``, ``candidate_offset``,
-    ``blur_delay``, ``bin_delay``, ``brief_in``, ``record_stage``, ``flush``.
-    """
-    l_lb = 1
-    l_win = 1
-    l_fast = Fast.LATENCY
-    l_gauss = Gaussian.LATENCY
-    l_mom = Moments.LATENCY
-    l_cordic = config.cordic_stages + 2
-    l_brief = Brief.LATENCY
-    # A tag injected at stage 1 leaves the CORDIC after l_mom + l_cordic en-cycles; the patch of
-    # the same centre is at the BRIEF input (stage brief_in) with the beat 6 columns later.
-    lag = _DESC - model_moments.RADIUS                       # 6 beats
-    blur_delay = max(0, l_mom + l_cordic - (lag + l_lb + l_gauss))
-    brief_in = l_lb + l_gauss + blur_delay + l_lb
-    bin_delay = (lag + brief_in - 1) - (l_mom + l_cordic)
-    assert bin_delay >= 0
-    if config.blur_before_fast:
-        fast_stage = brief_in + l_win + l_fast
-        fast_offset = 6
-    else:
-        fast_stage = l_lb + l_win + l_fast
-        fast_offset = 3
-    candidate_stage = fast_stage + l_lb + l_win + Nms.LATENCY
-    record_stage = brief_in + l_brief
-    return {
-        "fast_stage": fast_stage, "fast_offset": fast_offset,
-        "candidate_stage": candidate_stage, "candidate_offset": fast_offset + 1,
-        "blur_delay": blur_delay, "bin_delay": bin_delay,
-        "brief_in": brief_in, "record_stage": record_stage,
-        "flush": max(record_stage, candidate_stage) + 2,
-    }
 
 
 class OrbTop(wiring.Component):

@@ -35,7 +35,7 @@ import dataclasses
 
 import numpy as np
 
-from . import cells, fast, nms, video
+from . import cells, fast, nms, timing, video
 from .gaussian import blur
 
 __all__ = ["Duty", "Sequence", "duty", "pattern_from_dict", "pattern_dict", "Timeline",
@@ -116,9 +116,8 @@ def pattern_dict(pattern):
 
 
 def pipeline_timing(config):
-    """The stage numbers of the RTL (``hw.top.timing``), computed without Amaranth."""
-    from orbacc.hw.top import timing                # the one place they are derived
-    return timing(config)
+    """The stage numbers of the RTL (:func:`orbacc.model.timing.timing`)."""
+    return timing.timing(config)
 
 
 @dataclasses.dataclass

@@ -49,7 +49,8 @@ from pathlib import Path
 import cocotb
 import numpy as np
 from cocotb.clock import Clock
-from cocotb.triggers import ClockCycles, Event, RisingEdge, SimTimeoutError, Timer, with_timeout
+from cocotb.triggers import (ClockCycles, Event, ReadOnly, RisingEdge, SimTimeoutError, Timer,
+                             with_timeout)
 from cocotb.utils import get_sim_time
 
 from orbacc.model import OrbConfig, extract, records
@@ -385,8 +386,8 @@ class UnknownWatch:
     """Records the first ``x`` or ``z`` bit on any output port of the core after reset.
 
     Every output of ``m_axis`` (``tdata`` too, valid or not) and ``s_axis__tready`` is checked
-    once when the watch starts and then at each of its changes, so the cost is per change,
-    not per cycle. Verilator has no ``x``; there the check passes trivially, and random
+    once when the watch starts and then in the read-only phase of each time step in which it
+    changed, so the cost is per change, not per cycle. Verilator has no ``x``; there the check passes trivially, and random
     initial values (``--x-initial unique``) play its part.
 
     Attributes
@@ -411,6 +412,9 @@ class UnknownWatch:
 
     async def _watch(self, handle):
         while True:
+            # The settled value of the time step: within one, a zero-delay simulator passes
+            # through intermediate values (``r_rdy`` rising a delta before the data it gates).
+            await ReadOnly()
             self._check(handle)
             await handle.value_change
 

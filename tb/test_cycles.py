@@ -96,3 +96,39 @@ def test_duty_patterns_are_reproducible():
     assert 0.28 < np.mean(seq) < 0.32
     with pytest.raises(ValueError, match="duty cycle"):
         cycles.duty(0, 1)
+
+
+def test_cycle_model_imports_no_hardware():
+    """``orbacc.model.cycles`` takes its stage numbers from ``orbacc.model.timing``: neither
+    Amaranth nor ``orbacc.hw`` is loaded with it."""
+    import subprocess
+    import sys
+
+    code = ("import sys, orbacc.model.cycles, orbacc.model.timing; "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'amaranth' "
+            "or m.startswith('orbacc.hw')))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0 and done.stdout.strip() == "[]", done.stdout + done.stderr
+
+
+def test_component_latencies_are_the_models():
+    from amaranth.hdl import Fragment
+
+    from orbacc.hw.brief import Brief
+    from orbacc.hw.cordic import Cordic
+    from orbacc.hw.fast import Fast
+    from orbacc.hw.gaussian import Gaussian
+    from orbacc.hw.linebuffer import LineBuffer, Window
+    from orbacc.hw.moments import Moments
+    from orbacc.hw.nms import Nms
+    from orbacc.model import timing
+
+    assert (Fast.LATENCY, Nms.LATENCY, Gaussian.LATENCY, Moments.LATENCY, Brief.LATENCY,
+            LineBuffer.LATENCY, Window.LATENCY) == (timing.FAST, timing.NMS, timing.GAUSSIAN,
+                                                   timing.MOMENTS, timing.BRIEF,
+                                                   timing.LINE_BUFFER, timing.WINDOW)
+    for bins in (8, 32, 360):
+        config = OrbConfig(angle_bins=bins)
+        cordic = Cordic(config)
+        assert cordic.latency == timing.cordic(config) == config.cordic_stages + 2
+        Fragment.get(cordic, None)      # elaborated, so Amaranth does not warn it unused

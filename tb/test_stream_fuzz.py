@@ -27,8 +27,11 @@ from test_hw_top import run_stream
 
 CONFIG = OrbConfig(width=72, height=66, border=21, cell_size=16)
 KINDS = ("noise", "camera", "saturated", "black")
-MUTATIONS = ("clean", "short", "long", "cut", "sof_tlast", "no_last_tlast", "mid_sof",
-             "last_sof", "no_sof")
+#: Hypothesis tries the simplest example first (the first element of each choice), so the
+#: first listed are a broken frame and pauses on both sides: a budget of one example still
+#: tests the rules.
+MUTATIONS = ("short", "sof_tlast", "cut", "long", "no_last_tlast", "mid_sof", "last_sof",
+             "no_sof", "clean")
 
 
 @st.composite
@@ -76,9 +79,8 @@ def streams(draw, config, segments):
 @st.composite
 def patterns(draw):
     """Seeded tvalid and tready patterns (``cycles.Duty``)."""
-    duty = st.sampled_from([1.0, 0.8, 0.5])
-    return (cycles.duty(draw(duty), draw(st.integers(0, 99))),
-            cycles.duty(draw(st.sampled_from([1.0, 0.6, 0.2])), draw(st.integers(0, 99))))
+    return (cycles.duty(draw(st.sampled_from([0.8, 0.5, 1.0])), draw(st.integers(0, 99))),
+            cycles.duty(draw(st.sampled_from([0.6, 0.2, 1.0])), draw(st.integers(0, 99))))
 
 
 def expected(beats, config):
@@ -119,7 +121,7 @@ def _amaranth(beats, valid, ready):
     check_frames(beats, got, CONFIG)
 
 
-@budget(2)
+@budget(1)
 @given(streams(CONFIG, 1), patterns())
 def test_amaranth_sim_stream_rules(beats, pattern):
     _amaranth(beats, *pattern)

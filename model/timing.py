@@ -1,0 +1,76 @@
+"""Latencies of the core's stages and how the pipeline aligns them (pure Python).
+
+The RTL (``hw/``) and the cycle model (:mod:`orbacc.model.cycles`) both take their numbers from
+here: each component of ``hw/`` asserts that its own latency, counted from its register stages,
+is the one below, and ``hw/top.py`` places the stages with :func:`timing`. A latency is the
+number of ``en`` cycles (accepted pixels, padding or flush steps) from an input of the stage to
+the output that depends on it.
+
+Alignment (one pixel per clock; ``docs/architecture.md``): the raw line buffer turns the stream
+into columns; FAST sees a 7 x 7 window of them (of the blurred ones with ``blur_before_fast``),
+NMS a 3 x 3 window of scores; the moments take the raw column of their disc centre's
+right-most column + 15 and are tagged at stage 1; the blurred column reaches the BRIEF window
+``brief_in`` stages after its raw column, and the orientation bin of a keypoint must meet its
+patch there, so ``blur_delay`` and ``bin_delay`` stages of registers make them meet.
+"""
+
+from . import brief as _brief
+from . import moments as _moments
+
+__all__ = ["LINE_BUFFER", "WINDOW", "FAST", "NMS", "GAUSSIAN", "MOMENTS", "BRIEF", "cordic",
+           "DESCRIPTION_OFFSET", "timing"]
+
+#: Line buffer: the column of a beat, one cycle after it (block RAM read).
+LINE_BUFFER = 1
+#: Sliding window: a register per column.
+WINDOW = 1
+#: FAST PE: differences, arc windows of 2, 4 and 8, the arc, two maxima, the output.
+FAST = 8
+#: 3 x 3 non-maximum suppression: one comparison stage.
+NMS = 1
+#: Separable blur: an input register (the column comes from block RAM), then three stages per
+#: pass (pairs, products, sum).
+GAUSSIAN = 7
+#: Disc moments: column register, groups, prefix sums over two stages, band sums, weights.
+MOMENTS = 6
+#: BRIEF: window, samples, comparisons.
+BRIEF = 3
+#: Rows and columns from the beat at the BRIEF input to the description centre: the pattern's
+#: reach plus the blur's radius.
+DESCRIPTION_OFFSET = _brief.REACH + 3
+
+
+def cordic(config):
+    """Latency of the CORDIC: its ``cordic_stages`` plus the input and output registers."""
+    return config.cordic_stages + 2
+
+
+def timing(config):
+    """Return the pipeline's stage numbers and delays for a configuration (a dict).
+
+    Keys: ``fast_stage``, ``fast_offset``, ``candidate_stage``, ``candidate_offset``,
+    ``blur_delay``, ``bin_delay``, ``brief_in``, ``record_stage``, ``flush``.
+    """
+    l_cordic = cordic(config)
+    # A tag injected at stage 1 leaves the CORDIC after MOMENTS + l_cordic en-cycles; the patch
+    # of the same centre is at the BRIEF input (stage brief_in) with the beat 6 columns later.
+    lag = DESCRIPTION_OFFSET - _moments.RADIUS
+    blur_delay = max(0, MOMENTS + l_cordic - (lag + LINE_BUFFER + GAUSSIAN))
+    brief_in = LINE_BUFFER + GAUSSIAN + blur_delay + LINE_BUFFER
+    bin_delay = (lag + brief_in - 1) - (MOMENTS + l_cordic)
+    assert bin_delay >= 0
+    if config.blur_before_fast:
+        fast_stage = brief_in + WINDOW + FAST
+        fast_offset = 6
+    else:
+        fast_stage = LINE_BUFFER + WINDOW + FAST
+        fast_offset = 3
+    candidate_stage = fast_stage + LINE_BUFFER + WINDOW + NMS
+    record_stage = brief_in + BRIEF
+    return {
+        "fast_stage": fast_stage, "fast_offset": fast_offset,
+        "candidate_stage": candidate_stage, "candidate_offset": fast_offset + 1,
+        "blur_delay": blur_delay, "bin_delay": bin_delay,
+        "brief_in": brief_in, "record_stage": record_stage,
+        "flush": max(record_stage, candidate_stage) + 2,
+    }
