@@ -9,6 +9,11 @@ A beat is ``(pixel, tuser, tlast)``. The rules, which the footer's ``errors`` bi
   The pixels received so far are kept, the rest of the frame is zero, and the beats that follow,
   up to the next start of frame, are dropped.
 * ``tlast`` missing on the last pixel of the frame: bit 0; nothing else changes.
+* ``tlast`` on the start-of-frame beat ends a line of one pixel: a short line (bit 0), as
+  above (``width >= 64``).
+* The run-time thresholds of a frame are those on the core's ports in the cycle its
+  start-of-frame beat is accepted, also when that beat is an early start that waits while the
+  frame before it is padded (the model takes them as the configuration's fields).
 * **Early start of frame** (``tuser`` before the frame is complete): bit 1. The frame is
   completed with zeros and the start-of-frame beat begins the next frame.
 * **Beats outside a frame** (before the first start of frame, or extra lines after a complete

@@ -248,6 +248,25 @@ def test_core_matches_model(sim, config_name, record_property):
     _run(sim, config_name, config, names, frames, record_property, thresholds=thresholds)
 
 
+#: The reports of a difference between Icarus and the model (an ``always @*`` block that Icarus
+#: never ran at time zero): sizes whose cells and bands do not divide the frame.
+ODD_SIZES = {
+    "defaults-96x80-camera": ({"width": 96, "height": 80}, "camera"),
+    "sad-blur-112x72-noise": ({"width": 112, "height": 72, "score": "sad",
+                               "blur_before_fast": True}, "noise"),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sim", ["icarus", "verilator"])
+@pytest.mark.parametrize("case", list(ODD_SIZES))
+def test_core_odd_sizes(sim, case, record_property):
+    _require(sim)
+    changes, name = ODD_SIZES[case]
+    config = OrbConfig(**changes)
+    _run(sim, f"odd-{case}", config, [name], [make_frame(name, config)], record_property)
+
+
 #: Back-pressure runs: random pauses of cocotbext-axi's source and sink (pause generators),
 #: or the lean driver's and monitor's own random gaps.
 BACKPRESSURE = {
