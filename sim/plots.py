@@ -235,13 +235,20 @@ def _x_axis(ax, axis, show_label=True):
     if axis.log:
         ax.set_xscale("log", base=2)
     ax.set_xticks(positions)
-    # Labels of close values (30, 32, 36 on a log axis) or long ones would overlap side by side.
-    long = max(len(t) for t in labels) > 4
-    crowded = long or (axis.numeric and len(positions) > 1 and min(
-        (b / a if axis.log else (b - a) / (positions[-1] - positions[0]))
-        for a, b in itertools.pairwise(positions)) < (1.25 if axis.log else 0.08))
-    ax.set_xticklabels(labels, rotation=90 if crowded else 0,
-                       fontsize="small" if crowded else None)
+    # Long labels stand upright. Short labels of close values (30 and 32 on a log axis) would
+    # overlap side by side, so every second one of a close pair moves one line down.
+    upright = max(len(t) for t in labels) > 4
+    if not upright and axis.numeric and len(positions) > 1:
+        scale = math.log2 if axis.log else (lambda v: v)
+        span = scale(positions[-1]) - scale(positions[0])
+        staggered = []
+        for k, label in enumerate(labels):
+            close = k and (scale(positions[k]) - scale(positions[k - 1])) < 0.07 * span
+            staggered.append("\n" + label if close and not staggered[-1].startswith("\n")
+                             else label)
+        labels = staggered
+    ax.set_xticklabels(labels, rotation=90 if upright else 0,
+                       fontsize="small" if upright else None)
     ax.minorticks_off()
     if not axis.numeric:
         ax.set_xlim(-0.5, len(positions) - 0.5)

@@ -1199,8 +1199,8 @@ def run(args, config):
                          synth=args.synth, workers=args.workers, dask_address=args.dask,
                          progress=not args.no_progress)
     except SweepInterrupted as e:
-        print(f"{_PROG}: {e}: {e.finished} of {e.total} points are in {e.out_dir / 'points'}; "
-              "the same command resumes from them", file=sys.stderr)
+        print(f"{_PROG}: {e}: {e.finished} of {e.total} points done, kept in "
+              f"{e.out_dir / 'points'}; the same command resumes from them", file=sys.stderr)
         return 128 + int(e.signum)
     names = [n for n, _ in vary]
     lut = _LUT_BRAM[args.synth][0] if args.synth else None

@@ -765,6 +765,6 @@ def test_run_reports_an_interrupted_sweep_in_one_line(tmp_path, monkeypatch, cap
     args = parser().parse_args(["--vary", "angle_bins=8,16", "-o", str(tmp_path / "o")])
     assert sweep.run(args, OrbConfig()) == 143
     err = capsys.readouterr().err.splitlines()
-    assert err == [f"orbacc sweep: interrupted by SIGTERM: 2 of 5 points are in "
+    assert err == [f"orbacc sweep: interrupted by SIGTERM: 2 of 5 points done, kept in "
                    f"{tmp_path / 'o' / 'points'}; the same command resumes from them"]
     assert isinstance(sweep.SweepInterrupted(signal.SIGINT), KeyboardInterrupt)
