@@ -234,9 +234,12 @@ def _locked(build_dir):
 VERILATOR_RANDOM_INIT = ("--x-assign", "unique", "--x-initial", "unique")
 
 
-def _verilator_build_args():
-    return [str(resources.files("orbacc.sim") / "waivers.vlt"), "--public-depth", "1",
-            *VERILATOR_RANDOM_INIT]
+def _verilator_build_args(waivers=None, waves=False):
+    waivers = waivers if waivers is not None else resources.files("orbacc.sim") / "waivers.vlt"
+    # FST rather than VCD: a compressed waveform, the file cocotb's Verilator main writes when
+    # the build traces in FST (dump.fst).
+    return [str(waivers), "--public-depth", "1", *VERILATOR_RANDOM_INIT,
+            *(["--trace-fst", "--trace-structs"] if waves else [])]
 
 
 def _verilator_run_args(seed):
@@ -264,18 +267,20 @@ def _verilator_make_flags():
             os.environ["MAKEFLAGS"] = old
 
 
-def _run_core_test(sim, source, build_dir, args, testcase, seed=1):
+def _run_core_test(sim, source, build_dir, args, testcase, seed=1, *, toplevel=TOPLEVEL,
+                   waivers=None, waves=False):
     """Run one test of :mod:`orbacc.sim.cocotb_core` on the core in ``build_dir``, with the
     Verilator build settings above (and random initial values from ``seed``) when ``sim`` is
-    Verilator."""
+    Verilator. ``source`` is a file or a list of files."""
     flags = _verilator_make_flags() if sim == "verilator" else contextlib.nullcontext()
     verilator = sim == "verilator"
+    sources = [source] if isinstance(source, (str, os.PathLike)) else list(source)
     with flags:
         return runner.run_cocotb(
-            sim, TOPLEVEL, [source], TEST_MODULE, build_dir, args=args,
-            build_args=_verilator_build_args() if verilator else (),
+            sim, toplevel, sources, TEST_MODULE, build_dir, args=args,
+            build_args=_verilator_build_args(waivers, waves) if verilator else (),
             test_args=_verilator_run_args(seed) if verilator else (),
-            testcase=testcase)
+            testcase=testcase, waves=waves)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -295,6 +300,8 @@ class FramesRun:
     generate_seconds, build_seconds, test_seconds : float
         Verilog generation (0 when cached), simulator build, and simulator run (start-up
         included).
+    waves : pathlib.Path or None
+        The waveform, when asked for.
     """
 
     sim: str
@@ -304,6 +311,7 @@ class FramesRun:
     generate_seconds: float
     build_seconds: float
     test_seconds: float
+    waves: Path = None
 
 
 def _read_beats(path, frames):
@@ -317,7 +325,8 @@ def _read_beats(path, frames):
 
 def run_frames(frames, config, sim="verilator", *, build_dir=None, names=None, thresholds=None,
                driver="lean", valid_duty=1.0, ready_duty=1.0, seed=0, check=False,
-               icarus_prune=True, init_seed=1):
+               icarus_prune=True, init_seed=1, sources=None, toplevel=TOPLEVEL, waivers=None,
+               waves=False, progress=None):
     """Stream frames back to back through the generated core in cocotb.
 
     Parameters
@@ -348,6 +357,21 @@ def run_frames(frames, config, sim="verilator", *, build_dir=None, names=None, t
         generator's text as it is (about five times slower there).
     init_seed : int
         Verilator: seed of the random initial values (:data:`VERILATOR_RANDOM_INIT`).
+    sources : sequence of path, optional
+        Verilog files to build instead of the generated core (an IP folder of
+        :mod:`orbacc.sim.ip`, say), with top module ``toplevel``; ``build_dir`` is then
+        required.
+    toplevel : str
+        Top module of ``sources``.
+    waivers : path, optional
+        Verilator waiver file of ``sources`` (the project's by default).
+    waves : bool
+        Record a waveform (FST on Verilator, in the build folder); a build with waves is
+        another build than one without.
+    progress : callable, optional
+        Called in this process with a dict for each event of the run while it runs: first
+        ``{"event": "start"}`` (the build is done), then ``{"event": "frame", "frame",
+        "name", "records", "cycle"}`` at each footer received.
 
     Returns
     -------
@@ -372,10 +396,15 @@ def run_frames(frames, config, sim="verilator", *, build_dir=None, names=None, t
     if not frames:
         raise ValueError("no frame to run")
     names = list(names) if names is not None else [f"frame{k}" for k in range(len(frames))]
+    if sources is not None and build_dir is None:
+        raise ValueError("a run of given sources needs a build_dir")
     build_dir = Path(build_dir) if build_dir is not None else core_build_dir(config, sim)
     build_dir.mkdir(parents=True, exist_ok=True)
     with _locked(build_dir):
-        source, generate_seconds = prepare_core(config, build_dir, sim, icarus_prune)
+        if sources is None:
+            source, generate_seconds = prepare_core(config, build_dir, sim, icarus_prune)
+        else:
+            source, generate_seconds = [Path(s) for s in sources], 0.0
         frame_dir = build_dir / "frames"
         shutil.rmtree(frame_dir, ignore_errors=True)
         frame_dir.mkdir()
@@ -391,11 +420,58 @@ def run_frames(frames, config, sim="verilator", *, build_dir=None, names=None, t
                 "check": check, "output": str(output)}
         if thresholds is not None:
             args["thresholds"] = [[int(h), int(lo)] for h, lo in thresholds]
-        run = _run_core_test(sim, source, build_dir, args, "test_core_frames", init_seed)
+        follow = contextlib.nullcontext()
+        if progress is not None:
+            args["progress"] = str(build_dir / "progress.jsonl")
+            Path(args["progress"]).unlink(missing_ok=True)
+            follow = _following(args["progress"], progress)
+        with follow:
+            run = _run_core_test(sim, source, build_dir, args, "test_core_frames", init_seed,
+                                 toplevel=toplevel, waivers=waivers, waves=waves)
         beats = _read_beats(output, len(frames))
+    wave_file = None
+    if waves:
+        wave_file = build_dir / ("dump.fst" if sim == "verilator" else f"{toplevel}.fst")
     return FramesRun(sim=sim, build_dir=build_dir, beats=beats, metrics=run.metrics,
                      generate_seconds=generate_seconds, build_seconds=run.build_seconds,
-                     test_seconds=run.test_seconds)
+                     test_seconds=run.test_seconds, waves=wave_file)
+
+
+@contextlib.contextmanager
+def _following(path, callback, period=0.2):
+    """Call ``callback`` with each JSON line appended to ``path`` while the block runs (from
+    a thread, so the simulator's progress shows while this process waits for it)."""
+    import threading
+
+    stop = threading.Event()
+    offset = 0
+
+    def poll():
+        nonlocal offset
+        try:
+            with open(path) as f:
+                f.seek(offset)
+                while True:
+                    line = f.readline()
+                    if not line.endswith("\n"):
+                        break
+                    offset += len(line)
+                    callback(json.loads(line))
+        except FileNotFoundError:
+            pass
+
+    def loop():
+        while not stop.wait(period):
+            poll()
+
+    thread = threading.Thread(target=loop, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+        poll()
 
 
 def run_cycles(beats, config, sim="verilator", valid=None, ready=None, *, build_dir=None,

@@ -200,13 +200,51 @@ def build_parser():
     cyc.set_defaults(handler=_cycles)
 
     generate = commands.add_parser(
-        "generate", help="write the Verilog of the core and its manifest",
-        description="Write the Verilog top (orbacc_top.v) of the configured core and "
-                    "manifest.json (configuration, ports, record layout, pipeline latency).")
+        "generate", help="write the IP folder of the core: Verilog, file list, FuseSoC core, "
+                         "waivers, constraints, C header, record map, manifest",
+        description="Write the IP folder of the configured core (orbacc.sim.ip): the Verilog "
+                    "in rtl/ (one file per module, every module named PREFIX_..., the top "
+                    "PREFIX_top), with --memories macro the SRAM models in sram/, a file list, "
+                    "a FuseSoC core, Verilator waivers scoped to these files, example SDC and "
+                    "XDC clock constraints, a C header and a Markdown map of the records, "
+                    "footer, status and error flags, and manifest.json (configuration, ports, "
+                    "pipeline, memories, reset policy, versions, file hashes).")
     _add_config_arguments(generate)
+    generate.add_argument("--name", default="orbacc", metavar="PREFIX",
+                          help="prefix of every module and file (default orbacc: top "
+                               "orbacc_top), so that two configurations coexist in one design")
+    generate.add_argument("--memories", choices=("inferred", "macro"), default="inferred",
+                          help="inferred: memories as reg arrays for FPGA block RAM inference "
+                               "(default); macro: each memory a module of its own, a simple "
+                               "dual-port SRAM model for an ASIC flow to replace")
     generate.add_argument("-o", "--output", required=True, type=Path, metavar="DIR",
                           help="output directory (created if needed)")
     generate.set_defaults(handler=_generate)
+
+    from . import regress
+    reg = commands.add_parser(
+        "regress", help="run the cocotb scoreboard on one's configuration and images",
+        description="Stream frames through the generated core in cocotb and compare every "
+                    "record and footer with the model as they arrive (orbacc.sim.regress). "
+                    "Exit status 0 when all are equal, 1 at the first difference (one line "
+                    "naming the frame, record and fields), 2 on bad input.")
+    _add_config_arguments(reg)
+    regress.add_arguments(reg, _duty, _seed)
+    reg.set_defaults(handler=_regress)
+
+    rep = commands.add_parser(
+        "report", help="write the Markdown report of a sweep folder",
+        description="Write the results report of the sweep in SWEEP_DIR (orbacc.sim.report): "
+                    "tables of every point, the papers' figures beside them, the Pareto front "
+                    "and its recommendation, with the plots copied beside the report under "
+                    "results/.")
+    rep.add_argument("sweep_dir", metavar="SWEEP_DIR", type=Path,
+                     help="output folder of 'orbacc sweep'")
+    rep.add_argument("-o", "--output", required=True, type=Path, metavar="FILE.md",
+                     help="the report (its plots go to results/ beside it)")
+    rep.add_argument("--ecp5", action="store_true",
+                     help="also place and route the recommended configuration on ECP5 (Fmax)")
+    rep.set_defaults(handler=_report)
 
     from . import synth, sweep
     syn = commands.add_parser(
@@ -343,7 +381,7 @@ def _cycles(args):
 
 
 def _generate(args):
-    from .generator import write_core
+    from .ip import IpError, write_ip
 
     config = _load_config(args)
     try:
@@ -354,11 +392,43 @@ def _generate(args):
         if args.output.exists() and not args.output.is_dir():
             raise UsageError(f"output {str(args.output)!r} exists and is not a directory")
         start = time.perf_counter()
-        v, mf = write_core(config, args.output)
+        ip = write_ip(config, args.output, name=args.name, memories=args.memories)
+    except IpError as e:
+        raise UsageError(str(e)) from None
     except OSError as e:
         raise UsageError(f"cannot write to {str(args.output)!r}: {e.strerror}") from None
-    print(f"{PROG} generate: {v} ({v.stat().st_size // 1024} KiB) and {mf} in "
+    size = sum(p.stat().st_size for p in ip.verilog)
+    print(f"{PROG} generate: {ip.top} in {args.output} ({len(ip.verilog)} Verilog files, "
+          f"{size // 1024} KiB, {len(ip.memories)} memories {args.memories}) with "
+          f"{ip.filelist.name}, {ip.core.name}, {ip.waivers.name} and {ip.manifest.name} in "
           f"{time.perf_counter() - start:.1f} s", file=sys.stderr)
+    return 0
+
+
+# -- regress, report --------------------------------------------------------------------------
+
+
+def _regress(args):
+    from . import regress
+
+    if args.ip is not None and (args.config is not None or args.overrides):
+        raise UsageError("--ip takes the configuration of the IP folder's manifest; "
+                         "give either --ip or --config/--set")
+    config = None if args.ip is not None else _load_config(args)
+    return regress.run(args, config, UsageError)
+
+
+def _report(args):
+    from .report import write_report
+
+    try:
+        path = write_report(args.sweep_dir, args.output, ecp5=args.ecp5)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    except OSError as e:
+        raise UsageError(f"cannot write {str(args.output)!r}: {e.strerror or e}") from None
+    print(f"{PROG} report: wrote {path} and its plots in {path.parent / 'results'}",
+          file=sys.stderr)
     return 0
 
 

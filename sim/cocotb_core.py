@@ -41,6 +41,7 @@ core samples), and writes made there take effect after it.
 """
 
 import dataclasses
+import json
 import logging
 import time
 import warnings
@@ -478,14 +479,18 @@ class Scoreboard:
         self._check = check
         self._index = 0
         self.error = None
+        self.mismatch = None
         self.compared = 0
         self.footers = []
         self.finished = Event()
         self.log = logging.getLogger("cocotb.tb.core.scoreboard")
 
-    def _fail(self, text):
+    def _fail(self, text, **detail):
         if self.error is None:
             self.error = text
+            #: The first mismatch as data: ``frame``, ``name``, ``record`` (an index, or
+            #: ``"footer"``) and ``fields`` (name to ``{"rtl", "model"}``), or ``kind``.
+            self.mismatch = detail
             self.log.error(text)
             self.finished.set()
 
@@ -499,7 +504,8 @@ class Scoreboard:
             return
         if beat.frame >= self._frames:
             self._fail(f"a beat after the last frame's footer: tdata={beat.tdata:#x} "
-                       f"tlast={int(beat.tlast)} at cycle {beat.cycle}")
+                       f"tlast={int(beat.tlast)} at cycle {beat.cycle}", kind="extra beat",
+                       frame=beat.frame, cycle=beat.cycle)
             return
         if beat.tlast:
             _, footer = records.decode([(beat.tdata, True)])
@@ -516,32 +522,41 @@ class Scoreboard:
     def _compare(self, beat):
         want_kps, want_footer = self._model.expected(beat.frame)
         where = self._where(beat)
+        at = {"frame": beat.frame, "name": self._names[beat.frame] if beat.frame < len(self._names)
+              else None, "cycle": beat.cycle}
         if beat.tlast:
             if self._index != len(want_kps):
                 nxt = want_kps[self._index] if self._index < len(want_kps) else None
                 self._fail(f"{where}: footer after {self._index} records, the model has "
                            f"{len(want_kps)}; first missing record (model): {nxt}; "
-                           f"footer RTL {self.footers[-1]}, model {want_footer}")
+                           f"footer RTL {self.footers[-1]}, model {want_footer}",
+                           kind="missing records", record=self._index,
+                           records={"rtl": self._index, "model": len(want_kps)}, **at)
                 return
             got = self.footers[-1]
             if got != want_footer:
-                diff = ", ".join(f"{k}: RTL {got.get(k)} model {want_footer.get(k)}"
-                                 for k in sorted(set(got) | set(want_footer))
-                                 if got.get(k) != want_footer.get(k))
-                self._fail(f"{where}: footer differs ({diff}); RTL {got}, model {want_footer}")
+                keys = [k for k in sorted(set(got) | set(want_footer))
+                        if got.get(k) != want_footer.get(k)]
+                diff = ", ".join(f"{k}: RTL {got.get(k)} model {want_footer.get(k)}" for k in keys)
+                self._fail(f"{where}: footer differs ({diff}); RTL {got}, model {want_footer}",
+                           kind="footer differs", record="footer",
+                           fields={k: {"rtl": got.get(k), "model": want_footer.get(k)}
+                                   for k in keys}, **at)
             self.compared += 1
             return
         (got,), _ = records.decode([(beat.tdata, False), (0, True)])
         if self._index >= len(want_kps):
             self._fail(f"{where}: extra record {self._index} (the model has {len(want_kps)}): "
-                       f"RTL {got}")
+                       f"RTL {got}", kind="extra record", record=self._index,
+                       records={"rtl": self._index + 1, "model": len(want_kps)}, **at)
             return
         want = want_kps[self._index]
         if got != want:
-            diff = ", ".join(f"{k}: RTL {got[k]} model {want[k]}"
-                             for k in want if got[k] != want[k])
+            keys = [k for k in want if got[k] != want[k]]
+            diff = ", ".join(f"{k}: RTL {got[k]} model {want[k]}" for k in keys)
             self._fail(f"{where}: record {self._index} of {len(want_kps)} differs ({diff}); "
-                       f"RTL {got}; model {want}")
+                       f"RTL {got}; model {want}", kind="record differs", record=self._index,
+                       fields={k: {"rtl": got[k], "model": want[k]} for k in keys}, **at)
             return
         self.compared += 1
 
@@ -633,11 +648,37 @@ def _write_beats(path, beats):
                       f'"tlast": {int(b.tlast)}, "cycle": {b.cycle}}}\n')
 
 
+class _Progress:
+    """JSON lines for the caller to follow while the simulator runs (``args["progress"]``):
+    the start, the model's time, and each footer with the records of its frame."""
+
+    def __init__(self, path):
+        self._file = open(path, "a") if path else None
+        self._records = 0
+
+    def write(self, event):
+        if self._file is not None:
+            self._file.write(json.dumps(event) + "\n")
+            self._file.flush()
+
+    def footer(self, beat, tb):
+        if not beat.tlast:
+            self._records += 1
+            return
+        self.write({"event": "frame", "frame": beat.frame,
+                    "name": tb.names[beat.frame] if beat.frame < len(tb.names) else None,
+                    "records": self._records, "cycle": beat.cycle,
+                    "ok": tb.scoreboard.error is None})
+        self._records = 0
+
+
 @cocotb.test()
 async def test_core_frames(dut):
     """Stream the frames back to back; every record and footer equals the model's."""
     entered = time.perf_counter()
     args = cocotb_args()
+    progress = _Progress(args.get("progress"))
+    progress.write({"event": "start"})
     tb = CoreTB(dut, args)
     check = args.get("check", True)
     started_model = time.perf_counter()
@@ -645,6 +686,8 @@ async def test_core_frames(dut):
         for k in range(len(tb.frames)):
             tb.model.expected(k)
     model_seconds = time.perf_counter() - started_model
+    progress.write({"event": "model", "seconds": model_seconds})
+    tb.monitor.add_callback(lambda beat: progress.footer(beat, tb))
     valid, ready = args.get("valid_duty", 1.0), args.get("ready_duty", 1.0)
     budget = tb.budget(valid, ready)
 
@@ -683,7 +726,9 @@ async def test_core_frames(dut):
                    "cycles_per_second": cycles / max(seconds, 1e-9),
                    "model_seconds": model_seconds,
                    "setup_seconds": started - entered - model_seconds,
-                   "compared": tb.scoreboard.compared, "footers": tb.scoreboard.footers})
+                   "compared": tb.scoreboard.compared, "footers": tb.scoreboard.footers,
+                   "error": tb.unknown.error or tb.scoreboard.error,
+                   "mismatch": tb.scoreboard.mismatch})
     # Raised rather than asserted: the message is the scoreboard's, without introspection.
     if tb.unknown.error is not None:
         raise AssertionError(tb.unknown.error)

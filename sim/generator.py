@@ -1,4 +1,9 @@
-"""``orbacc generate``: the Verilog of the core for one configuration, and its manifest."""
+"""The Verilog of the core for one configuration, as Amaranth writes it, and its manifest.
+
+:func:`verilog_text` is what the simulators and synthesis flows of this package build;
+``orbacc generate`` writes the IP folder of :mod:`orbacc.sim.ip`, the same design with plain
+names, a prefix and lint-clean Verilog, and extends :func:`manifest`.
+"""
 
 import json
 import re
@@ -23,22 +28,23 @@ _PORT = re.compile(r"^\s*(input|output)\s+(?:wire\s+|reg\s+)?(?:\[(\d+):0\]\s*)?
                    re.MULTILINE)
 
 
-def _ports(text):
+def _ports(text, top=TOP_NAME):
     """Ports of the top module, read from its Verilog declarations."""
-    body = text[text.index(f"module {TOP_NAME}("):]
+    body = text[text.index(f"module {top}("):]
     body = body[:body.index("endmodule")]
     return [{"name": name, "direction": "in" if d == "input" else "out",
              "width": int(msb) + 1 if msb else 1}
             for d, msb, name in _PORT.findall(body)]
 
 
-def manifest(config, text):
-    """Return the manifest of the core (a JSON-ready dict), given its Verilog ``text``."""
+def manifest(config, text, *, top=TOP_NAME):
+    """Return the manifest of the core (a JSON-ready dict), given its Verilog ``text`` in which
+    the top is module ``top``. :func:`orbacc.sim.ip.write_ip` adds the IP folder's entries."""
     t = timing(config)
     return {
-        "top": TOP_NAME,
+        "top": top,
         "config": config.to_dict(),
-        "ports": _ports(text),
+        "ports": _ports(text, top),
         "clock": {"name": "clk", "edge": "rising"},
         "reset": {"name": "rst", "polarity": "high", "kind": "synchronous"},
         "input": {"interface": "AXI4-Stream", "prefix": "s_axis__", "tdata_bits": 8,
