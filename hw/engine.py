@@ -1,0 +1,433 @@
+"""Descriptor engine: steered BRIEF of one keypoint at a time from a private patch memory.
+
+The model's docstring (:mod:`orbacc.model.brief`) is the specification: for a keypoint in bin
+``b`` of B, bit ``k`` of the descriptor is ``I(p1) < I(p2)`` for pair ``k`` of
+:func:`orbacc.model.brief.lut` row ``b``, on the blurred image. Where :class:`orbacc.hw.brief.Brief`
+computes a descriptor in every beat from multiplexers over a 37 x 37 register window, an engine
+copies one keypoint's patch as its columns stream by and then reads the 256 pairs from that
+copy, one pair per cycle. A pool of engines (built elsewhere) takes the keypoints in turn.
+
+Patch memory. The blurred stream delivers a whole column of 37 pixels per cycle, so the memory
+is written a column per cycle: one ``Memory`` of 37-pixel words (296 bits), addressed by column.
+A pair needs two pixels at arbitrary positions in the same cycle, so it has two asynchronous
+read ports (LUT RAM; Yosys maps each read port to its own copy, 296 bits of LUT RAM per port),
+each followed by a 37:1 byte multiplexer on the row. This layout was chosen over
+
+* block RAM: one column word is 296 bits, so a read port alone takes 5 RAMB36 (512 x 72, 64 of
+  whose words would be used) on UltraScale+ or 9 EBR on ECP5, per engine and read port;
+* one memory per row, each with its own read address (one copy of the storage, 37 address
+  multiplexers): two points in the same row (frequent in some bins) would then conflict, and the
+  cycles per keypoint would depend on the bin;
+* one pair in two cycles from one read port: half the storage per engine, but half the rate, so
+  twice the engines (and their table ports) for the same keypoint rate.
+
+The memory is a ring of :data:`RING` = 64 columns (the depth a LUT RAM has anyway): the next
+keypoint's patch is written behind the current one while its pairs are still being read, and
+only its 28th column (64 - 37 + 1) reaches the current patch's first column, so capture and
+evaluation overlap by :data:`RING` - 37 = 27 cycles less the read latency.
+
+Rotation table. A ``Memory`` ROM (block RAM) of one 24-bit word per pair, ``u1 v1 u2 v2``:
+offsets plus :data:`orbacc.model.brief.REACH` (0 .. 36; ``u`` the column, ``v`` the row), at
+address ``row * 256 + k``. Quarter-turn folding, checked exactly at generation time: bin
+``b + k B/4`` is stored as bin ``b`` and read with its offsets turned ``k`` times (swaps and
+``36 - u`` negations) when every one of its 512 points equals bin ``b``'s turned; a bin that
+is not such a turn keeps its own row (quadrant 0). So B = 8 stores 2 rows, B = 32 stores 8,
+and B = 360, whose table breaks the symmetry in 5 bins (84 points that round differently in
+float32: 120, 150, 210, 300, 330), stores 90 + 5 = 95 rows instead of 360. Tables whose B is
+not a multiple of 4, or that fold no better than unfolded, are stored whole.
+
+Schedule, in cycles (a column entering in every cycle of the capture):
+
+=========  ===================================================================================
+cycle      what happens (for a keypoint accepted in cycle 0)
+=========  ===================================================================================
+0 .. 36    capture: the start column and the next 36 valid columns are written to the ring
+37         the patch is complete; its evaluation is set up (table row, quadrant, ring base)
+38 + k     step ``k`` = 0 .. 255: the table word of pair ``k`` is addressed; the pipeline then
+           registers the word (block RAM output register), turns it by the quadrant, adds the
+           ring base, reads the two pixels and reduces the byte multiplexers in two stages,
+           compares, and shifts the bit into the descriptor (:data:`PIPELINE` stages)
+300        ``o_valid`` (:attr:`BriefEngine.latency`)
+=========  ===================================================================================
+
+``busy`` is high from the accepting cycle until the evaluation issues step 232, the first step
+after which no read of the current patch comes later than 27 cycles: so a start is taken again
+:attr:`BriefEngine.cycles_per_keypoint` = 270 cycles after the previous one at the earliest,
+the sustained rate of one engine with a column per cycle (Tarsier's engines take about 260). With
+gaps in ``col_valid`` the capture takes as many more cycles as there are gaps; the evaluation
+never waits (the previous one has always ended when a capture completes), so ``o_valid`` comes
+264 cycles after the patch's 37th column and ``busy`` falls 234 cycles after it.
+
+A start in a cycle with ``busy`` = 1 or ``col_valid`` = 0 is ignored: the pool that owns the
+engine decides what happens to a keypoint no engine takes (stall or drop and count).
+"""
+
+import numpy as np
+from amaranth.hdl import C, Array, Cat, Module, Mux, Signal, unsigned
+from amaranth.lib import data, wiring
+from amaranth.lib.memory import Memory
+from amaranth.lib.wiring import In, Out
+
+from orbacc.hw.gaussian import PIXEL_BITS
+from orbacc.model import brief as model
+from orbacc.model.config import OrbConfig
+from orbacc.model.pattern import load_pattern
+
+__all__ = ["SIDE", "PAIRS", "RING", "GROUP", "PIPELINE", "BriefEngine"]
+
+#: Side of the square patch: columns captured, pixels per column.
+SIDE = 2 * model.REACH + 1
+#: Point pairs, one descriptor bit each, one evaluation step each.
+PAIRS = len(load_pattern())
+#: Columns of the patch ring (a power of two, so ring addresses wrap for free).
+RING = 64
+#: Rows per group of the first byte-multiplexer stage (the second selects the group).
+GROUP = 4
+#: Register stages from a step's table address to its bit in the descriptor.
+PIPELINE = ("rom", "rom_out", "turn", "address", "group", "pixel", "bit")
+#: Stages from the table address to the patch read (the read is combinational in that stage).
+_READ_DELAY = PIPELINE.index("address") + 1
+#: Coordinate bits of a table entry (0 .. SIDE - 1).
+_COORD_BITS = (SIDE - 1).bit_length()
+#: Bits of a table word: u1, v1, u2, v2.
+_WORD_BITS = 4 * _COORD_BITS
+
+assert RING & (RING - 1) == 0 and RING >= SIDE
+
+
+def _turn(u, v, k, sense):
+    """Turn table coordinates (``u``, ``v`` = offset + REACH) by ``k`` quarter turns.
+
+    ``sense`` +1 turns ``(x, y)`` into ``(-y, x)``, -1 into ``(y, -x)``. Works on ints and
+    numpy arrays alike.
+    """
+    top = SIDE - 1
+    for _ in range(k % 4):
+        u, v = (top - v, u) if sense > 0 else (v, top - u)
+    return u, v
+
+
+def _fold(points):
+    """Choose the rows the rotation table stores.
+
+    ``points`` is ``lut(B)`` as (B, 512, 2) offsets. Returns ``(sense, rows, decode)``:
+    ``rows`` the bins stored (one table row each), ``decode[b] = (row, quadrant)`` for each bin,
+    ``sense`` the turn (+1, -1) of the folding, or None when the table is stored whole.
+    """
+    bins = len(points)
+    whole = (None, list(range(bins)), [(b, 0) for b in range(bins)])
+    if bins % 4:
+        return whole
+    q = bins // 4
+    uv = points.astype(np.int64) + model.REACH
+    best = whole
+    for sense in (1, -1):
+        rows, decode = list(range(q)), [(b, 0) for b in range(q)]
+        for b in range(q, bins):
+            j, k = b % q, b // q
+            u, v = _turn(uv[j, :, 0], uv[j, :, 1], k, sense)
+            if np.array_equal(u, uv[b, :, 0]) and np.array_equal(v, uv[b, :, 1]):
+                decode.append((j, k))
+            else:                                    # not a turn of its quadrant-0 bin
+                decode.append((len(rows), 0))
+                rows.append(b)
+        if len(rows) < len(best[1]):
+            best = (sense, rows, decode)
+    return best
+
+
+class BriefEngine(wiring.Component):
+    """Describe one keypoint at a time from a copy of its patch, one pair per cycle.
+
+    Bit-exact with :func:`orbacc.model.brief.describe_binned` for ``angle_bins`` bins: a
+    keypoint accepted with the column of ``x - 18`` (the patch's left column) and whose 36
+    next valid columns are ``x - 17 .. x + 18``, each column holding rows ``y - 18 .. y + 18``,
+    gets the descriptor of centre ``(x, y)``. See the module docstring for the memories, the
+    table folding and the schedule.
+
+    Parameters
+    ----------
+    config : OrbConfig
+        Gives ``angle_bins`` (B, an integer) and ``bin_bits``.
+
+    Raises
+    ------
+    TypeError
+        If ``config`` is not an :class:`OrbConfig`.
+    ValueError
+        If ``config.angle_bins`` is None (continuous angles are for the reference only).
+
+    Members
+    -------
+    column : In(ArrayLayout(unsigned(8), 37))
+        Blurred pixels of the column of this cycle, element 0 = top row (``y - 18``), as for
+        :class:`orbacc.hw.brief.Brief`.
+    col_valid : In(1)
+        A column enters this cycle.
+    start : In(1)
+        A keypoint whose patch begins with this cycle's column. Taken when ``col_valid`` = 1
+        and ``busy`` = 0, ignored otherwise.
+    bin : In(unsigned(config.bin_bits))
+        Its angle bin, 0 .. B - 1; ``B .. 2**bin_bits - 1`` describe as bin 0.
+    busy : Out(1)
+        A start would be ignored. A function of registers only (no path from the inputs).
+    o_valid : Out(1)
+        One-cycle pulse: ``descriptor`` and ``o_bin`` hold a keypoint's result in this cycle.
+    descriptor : Out(unsigned(256))
+        Bit ``k`` = pair ``k`` = bit ``k % 8`` of byte ``k // 8`` (as ``Brief``): the model's 32
+        bytes are ``int(descriptor).to_bytes(32, "little")``.
+    o_bin : Out(unsigned(config.bin_bits))
+        The ``bin`` the keypoint was started with.
+    """
+
+    #: Cycles from a start to ``o_valid`` with a column in every cycle of the capture.
+    LATENCY = SIDE + 1 + PAIRS - 1 + len(PIPELINE)
+    #: Last step after which a read of the current patch can come later than the next capture
+    #: may overwrite it: the next start waits for the evaluation to issue this step.
+    _FREE_STEP = PAIRS - 1 + _READ_DELAY - (RING - SIDE)
+    #: Cycles from a start to the next start at the earliest, with a column every cycle.
+    CYCLES_PER_KEYPOINT = SIDE + 1 + _FREE_STEP
+
+    def __init__(self, config):
+        # A rejected component was never meant to be used: silence Amaranth's unused warning.
+        if not isinstance(config, OrbConfig):
+            self._MustUse__silence = True
+            raise TypeError(f"Configuration must be an OrbConfig, not {config!r}")
+        if config.angle_bins is None:
+            self._MustUse__silence = True
+            raise ValueError("BriefEngine needs an integer angle_bins in 4..360, not None "
+                             "(continuous angles are for the floating-point reference only)")
+        self._config = config
+        bins = config.angle_bins
+        self._lut = model.lut(bins)
+        self._sense, self._rows, self._decode = _fold(self._lut.reshape(bins, -1, 2))
+        uv = self._lut[self._rows].astype(np.int64) + model.REACH     # (rows, 256, 4)
+        words = sum(uv[..., i] << (i * _COORD_BITS) for i in range(4))
+        self._words = [int(w) for w in words.ravel()]                 # address row * 256 + k
+        super().__init__({
+            "column":     In(data.ArrayLayout(unsigned(PIXEL_BITS), SIDE)),
+            "col_valid":  In(1),
+            "start":      In(1),
+            "bin":        In(unsigned(config.bin_bits)),
+            "busy":       Out(1),
+            "o_valid":    Out(1),
+            "descriptor": Out(unsigned(PAIRS)),
+            "o_bin":      Out(unsigned(config.bin_bits)),
+        })
+
+    @property
+    def config(self):
+        """The configuration the engine was built for."""
+        return self._config
+
+    @property
+    def angle_bins(self):
+        """Orientation bins B of the rotation table."""
+        return self._config.angle_bins
+
+    @property
+    def latency(self):
+        """Cycles from an accepted start to ``o_valid`` when the 36 columns after the start
+        column come in the 36 cycles after it (300); each cycle without a column during the
+        capture adds one."""
+        return self.LATENCY
+
+    @property
+    def cycles_per_keypoint(self):
+        """Sustained rate: cycles from an accepted start to the first cycle in which ``busy``
+        is low again, with a column every cycle (270). The next start may come then, while
+        the previous keypoint is still being evaluated; cycles without a column during the
+        capture add to it one for one."""
+        return self.CYCLES_PER_KEYPOINT
+
+    @property
+    def quarter_turns(self):
+        """True when the table is folded by quarter turns (see the module docstring)."""
+        return self._sense is not None
+
+    @property
+    def table_rows(self):
+        """Bins whose rows the table stores, a tuple (``range(B // 4)`` then the bins that are
+        not turns of their quadrant-0 bin, or every bin)."""
+        return tuple(self._rows)
+
+    @property
+    def resources(self):
+        """Sizes of the generated memories and registers, a dict.
+
+        ``table_rows``, ``table_words`` (256 per row), ``table_bits``; ``patch_bits`` (the ring,
+        one copy; Yosys makes one copy per read port), ``read_ports``; ``descriptor_bits``.
+        """
+        return {
+            "table_rows":      len(self._rows),
+            "table_words":     len(self._words),
+            "table_bits":      len(self._words) * _WORD_BITS,
+            "patch_bits":      RING * SIDE * PIXEL_BITS,
+            "read_ports":      2,
+            "descriptor_bits": PAIRS,
+        }
+
+    def decode(self, b):
+        """Return ``(row, quadrant)``: the table row (index into :attr:`table_rows`) and the
+        quarter turns the engine applies for bin ``b`` (``b >= B`` as bin 0)."""
+        if not 0 <= b < (1 << self._config.bin_bits):
+            raise ValueError(f"Bin must be in 0..{(1 << self._config.bin_bits) - 1}, not {b!r}")
+        return self._decode[b if b < self.angle_bins else 0]
+
+    def positions(self, b):
+        """Return the offsets ``(dx, dy)`` the engine samples for bin ``b``, shape (256, 4)
+        like a row of :func:`orbacc.model.brief.lut`, as the hardware forms them: the table
+        words of its row, turned by its quadrant."""
+        row, quad = self.decode(b)
+        words = np.array(self._words[row * PAIRS:(row + 1) * PAIRS], np.int64)
+        mask = (1 << _COORD_BITS) - 1
+        u1, v1, u2, v2 = ((words >> (i * _COORD_BITS)) & mask for i in range(4))
+        u1, v1 = _turn(u1, v1, quad, self._sense or 1)
+        u2, v2 = _turn(u2, v2, quad, self._sense or 1)
+        return (np.stack([u1, v1, u2, v2], -1) - model.REACH).astype(np.int8)
+
+    def elaborate(self, platform):
+        m = Module()
+        bins, bin_bits = self._config.angle_bins, self._config.bin_bits
+        rows = len(self._rows)
+        top = SIDE - 1
+
+        m.submodules.patch = patch = Memory(
+            shape=data.ArrayLayout(unsigned(PIXEL_BITS), SIDE), depth=RING, init=[])
+        m.submodules.table = table = Memory(shape=unsigned(_WORD_BITS), depth=len(self._words),
+                                            init=self._words)
+        wr = patch.write_port()
+        reads = [patch.read_port(domain="comb") for _ in range(2)]
+        rom = table.read_port()
+
+        # -- capture: the start column and the next SIDE - 1 valid columns into the ring -------
+        wptr = Signal(range(RING))
+        capturing = Signal()
+        left = Signal(range(SIDE))                   # columns still to capture
+        pending = Signal()                           # a complete patch awaits its evaluation
+        cap_base = Signal(range(RING), reset_less=True)
+        cap_bin = Signal(bin_bits, reset_less=True)
+        cap_row = Signal(range(rows), reset_less=True)
+        cap_quad = Signal(2, reset_less=True)
+
+        active = Signal()                            # the evaluation issues steps
+        step = Signal(range(PAIRS))
+        ev_base = Signal(range(RING), reset_less=True)
+        ev_row = Signal(range(rows), reset_less=True)
+        ev_quad = Signal(2, reset_less=True)
+        ev_bin = Signal(bin_bits, reset_less=True)
+
+        busy = capturing | pending | (active & (step < self._FREE_STEP))
+        take = self.start & self.col_valid & ~busy
+        m.d.comb += [
+            self.busy.eq(busy),
+            wr.addr.eq(wptr),
+            wr.data.eq(self.column),
+            wr.en.eq(self.col_valid & (take | capturing)),
+        ]
+        with m.If(wr.en):
+            m.d.sync += wptr.eq(wptr + 1)            # wraps at RING
+        with m.If(take):
+            m.d.sync += [capturing.eq(1), left.eq(SIDE - 1), cap_base.eq(wptr),
+                         cap_bin.eq(self.bin)]
+        with m.Elif(capturing & self.col_valid):
+            m.d.sync += left.eq(left - 1)
+            with m.If(left == 1):
+                m.d.sync += [capturing.eq(0), pending.eq(1)]
+
+        # The bin's table row and quadrant, registered from cap_bin (stable from the cycle
+        # after the start until the evaluation is set up, at least SIDE cycles later).
+        # Written as multiplexers rather than case statements: the bins a row serves are ranges.
+        if self._sense is None:
+            row_of, quad_of = Mux(cap_bin < bins, cap_bin, 0), C(0, 2)
+        else:
+            q = bins // 4
+            inside = cap_bin < bins
+            above = [inside & (cap_bin >= k * q) for k in (1, 2, 3)]
+            quad_of = Mux(above[2], 3, Mux(above[1], 2, Mux(above[0], 1, 0)))
+            row_of = (cap_bin - Mux(above[2], 3 * q, Mux(above[1], 2 * q, Mux(above[0], q, 0))))
+            row_of = Mux(inside, row_of, 0)
+            # Bins that are not turns of their quadrant-0 bin have rows of their own.
+            for b, (row, quad) in enumerate(self._decode):
+                if row >= q:
+                    mine = cap_bin == b
+                    row_of, quad_of = Mux(mine, row, row_of), Mux(mine, 0, quad_of)
+        m.d.sync += [cap_row.eq(row_of), cap_quad.eq(quad_of)]
+
+        # -- evaluation: one table word per cycle ----------------------------------------------
+        with m.If(pending & ~active):
+            m.d.sync += [pending.eq(0), active.eq(1), step.eq(0), ev_base.eq(cap_base),
+                         ev_row.eq(cap_row), ev_quad.eq(cap_quad), ev_bin.eq(cap_bin)]
+        with m.If(active):
+            m.d.sync += step.eq(step + 1)
+            with m.If(step == PAIRS - 1):
+                m.d.sync += active.eq(0)
+        m.d.comb += rom.addr.eq(Cat(step, ev_row))   # row * 256 + k
+
+        # Tags per stage (valid, last step), as far as the comparison needs them.
+        tags = {}
+        prev = (active, step == PAIRS - 1)
+        for name in PIPELINE[:PIPELINE.index("pixel") + 1]:
+            tags[name] = (Signal(name=f"{name}_valid"), Signal(name=f"{name}_last"))
+            m.d.sync += [tags[name][0].eq(prev[0]), tags[name][1].eq(prev[1])]
+            prev = tags[name]
+
+        # rom_out: the block RAM's output register.
+        word = Signal(_WORD_BITS, reset_less=True)
+        m.d.sync += word.eq(rom.data)
+        coords = [word[i * _COORD_BITS:(i + 1) * _COORD_BITS] for i in range(4)]
+
+        # turn: by the keypoint's quadrant, with swaps and top - c negations (_turn).
+        turned = [Signal(_COORD_BITS, name=f"turn_{n}", reset_less=True)
+                  for n in ("u1", "v1", "u2", "v2")]
+        for p in range(2):
+            u, v = coords[2 * p], coords[2 * p + 1]
+            tu, tv = turned[2 * p], turned[2 * p + 1]
+            if self._sense is None:
+                m.d.sync += [tu.eq(u), tv.eq(v)]
+                continue
+            nu, nv = top - u, top - v
+            options = ([(u, v), (nv, u), (nu, nv), (v, nu)] if self._sense > 0 else
+                       [(u, v), (v, nu), (nu, nv), (nv, u)])
+            with m.Switch(ev_quad):
+                for k, (ou, ov) in enumerate(options):
+                    with m.Case(k):
+                        m.d.sync += [tu.eq(ou), tv.eq(ov)]
+
+        # address: the ring column of each point; its row goes on to the multiplexers.
+        addrs = [Signal(range(RING), name=f"addr{p + 1}", reset_less=True) for p in range(2)]
+        sub_bits = (GROUP - 1).bit_length()
+        rows_at = [[Signal(_COORD_BITS, name=f"row{p + 1}", reset_less=True),
+                    Signal(_COORD_BITS - sub_bits, name=f"group{p + 1}", reset_less=True)]
+                   for p in range(2)]
+        for p in range(2):
+            m.d.sync += [addrs[p].eq(ev_base + turned[2 * p]), rows_at[p][0].eq(turned[2 * p + 1])]
+            m.d.comb += reads[p].addr.eq(addrs[p])
+
+        # group: the read column, reduced to one byte per group of GROUP rows.
+        groups = (SIDE + GROUP - 1) // GROUP
+        pixels = [Signal(PIXEL_BITS, name=f"pixel{p + 1}", reset_less=True) for p in range(2)]
+        for p in range(2):
+            col = reads[p].data
+            lanes = [Signal(PIXEL_BITS, name=f"lane{p + 1}_{g}", reset_less=True)
+                     for g in range(groups)]
+            r = rows_at[p][0]
+            for g, lane in enumerate(lanes):
+                members = [col[i] for i in range(g * GROUP, min((g + 1) * GROUP, SIDE))]
+                if len(members) == 1:
+                    m.d.sync += lane.eq(members[0])
+                else:
+                    m.d.sync += lane.eq(Array(members)[r[:sub_bits]])
+            m.d.sync += rows_at[p][1].eq(r[sub_bits:])
+            # pixel: the group (the array padded to a power of two, no case left out).
+            padded = lanes + [lanes[-1]] * ((1 << len(rows_at[p][1])) - groups)
+            m.d.sync += pixels[p].eq(Array(padded)[rows_at[p][1]])
+
+        # bit: compare and shift in at the top, so pair 0 ends at bit 0.
+        valid, last = tags["pixel"]
+        with m.If(valid):
+            m.d.sync += self.descriptor.eq(Cat(self.descriptor[1:], pixels[0] < pixels[1]))
+        m.d.sync += self.o_valid.eq(valid & last)
+        with m.If(valid & last):
+            m.d.sync += self.o_bin.eq(ev_bin)
+        return m

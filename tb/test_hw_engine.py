@@ -1,0 +1,283 @@
+"""Tests of ``hw/engine.py`` (one descriptor engine) against ``orbacc.model.brief``.
+
+The engine is fed a stream of 37-pixel columns: the columns of 37-row bands of a blurred
+photograph (``skimage.data.camera`` and ``astronaut``, blurred by the model) laid end to end,
+or of noise (uniform, and 0/1/254/255 for comparisons at the extremes), with random cycles
+without a column (junk on ``column``). The bench starts keypoints in bins 0, B/4, B/2, 3B/4,
+1, B - 1, odd and random ones (and, at B = 360, the bins whose table rows are not turns and
+bins out of range), as soon as ``busy`` falls (back to back) or after random delays, and
+raises ``start`` in busy cycles and cycles without a column, which the engine must ignore.
+Every descriptor is checked against :func:`orbacc.model.brief.describe_binned` at the centre
+18 columns right of its start column, ``o_bin`` against the bin, and each ``o_valid`` and
+the fall of ``busy`` against the stated schedule (``latency``, ``cycles_per_keypoint``).
+Without simulation: the table folding reproduces every row of ``lut(B)`` for several B, the
+sizes, errors, and the Verilog (Verilator lint).
+"""
+
+import numpy as np
+import pytest
+import skimage.color
+import skimage.data
+from amaranth.sim import Simulator
+
+import hwsim
+from hwsim import raises
+from orbacc.hw.engine import PAIRS, RING, SIDE, BriefEngine
+from orbacc.model import OrbConfig
+from orbacc.model import brief as model
+from orbacc.model import gaussian
+from orbacc.sim.verilog import convert
+
+R = model.REACH
+
+
+def _config(bins):
+    return OrbConfig(width=640, height=480, angle_bins=bins)
+
+
+@pytest.fixture(scope="module")
+def photos():
+    return [gaussian.blur(skimage.data.camera(), "opencv"),
+            gaussian.blur((skimage.color.rgb2gray(skimage.data.astronaut()) * 255)
+                          .round().astype(np.uint8), "opencv")]
+
+
+def _bands(photos, width, rng):
+    """Columns of random 37-row bands of the photographs laid end to end, ``width`` in all."""
+    parts, total = [], 0
+    while total < width:
+        img = photos[int(rng.integers(len(photos)))]
+        y = int(rng.integers(R, img.shape[0] - R))
+        x0 = int(rng.integers(0, img.shape[1] - 64))
+        n = int(rng.integers(40, img.shape[1] - x0 + 1))
+        parts.append(img[y - R:y + R + 1, x0:x0 + n])
+        total += n
+    return np.ascontiguousarray(np.concatenate(parts, axis=1)[:, :width])
+
+
+def _noise(width, rng):
+    band = rng.integers(0, 256, (SIDE, width), dtype=np.uint8)
+    extreme = rng.random(width) < 0.5
+    band[:, extreme] = rng.choice(np.array([0, 1, 254, 255], np.uint8), (SIDE, extreme.sum()))
+    return band
+
+
+def _pack(pixels):
+    """Pack a column of 37 pixels, element 0 in the low byte."""
+    return int.from_bytes(np.asarray(pixels, np.uint8).tobytes(), "little")
+
+
+def _bins(bins, rng, count):
+    """Bins to start: the quadrant starts, 1, B - 1, odd ones, then random ones."""
+    first = [0, bins // 4, bins // 2, 3 * bins // 4, 1, bins - 1, bins // 4 + 1,
+             bins // 2 + 3 if bins > 8 else 3]
+    rest = rng.integers(bins, size=max(0, count - len(first))).tolist()
+    return (first + rest)[:count]
+
+
+def _run(bins, band, wanted, rng, gap=0.0, delay=0.0, spurious=0.3):
+    """Stream ``band``'s columns, starting a keypoint with each bin of ``wanted`` in turn.
+
+    A start goes in at the first column where ``busy`` is low (or, with probability
+    ``delay``, a few columns later), while its patch fits in the band. Returns the taken starts
+    ``[(cycle, column, bin)]``, the outputs ``[(cycle, bytes, o_bin)]``, the valid columns'
+    cycles and the cycles where ``busy`` fell.
+    """
+    dut = BriefEngine(_config(bins))
+    bin_mask = (1 << dut.config.bin_bits) - 1
+    w = band.shape[1]
+    starts, outputs, col_cycles, falls = [], [], [], []
+
+    async def bench(ctx):
+        todo = list(wanted)
+        cycle, col, was_busy, hold = 0, 0, False, None
+        # Run until every start is taken and its descriptor is out (the band may end first).
+        while (todo and col < w) or len(outputs) < len(starts):
+            valid = col < w and rng.random() >= gap
+            busy = ctx.get(dut.busy)
+            if was_busy and not busy:
+                falls.append(cycle)
+            was_busy = busy
+            want = False
+            if valid and todo and col + SIDE <= w and not busy:
+                if hold is None:                 # columns to wait once the engine is free
+                    hold = int(rng.integers(1, 8)) if rng.random() < delay else 0
+                want, hold = (True, None) if hold == 0 else (False, hold - 1)
+            # Starts that must be ignored: while busy, or without a column.
+            junk = (busy or not valid) and rng.random() < spurious
+            ctx.set(dut.col_valid, int(valid))
+            ctx.set(dut.column.as_value(),
+                    _pack(band[:, col] if valid else rng.integers(0, 256, SIDE)))
+            ctx.set(dut.start, int(want or junk))
+            ctx.set(dut.bin, todo[0] if want else int(rng.integers(bin_mask + 1)))
+            if want:
+                starts.append((cycle, col, todo.pop(0)))
+            if valid:
+                col_cycles.append(cycle)
+                col += 1
+            await ctx.tick()
+            cycle += 1
+            if ctx.get(dut.o_valid):
+                outputs.append((cycle, ctx.get(dut.descriptor).to_bytes(PAIRS // 8, "little"),
+                                ctx.get(dut.o_bin)))
+            assert cycle < 400 * (len(wanted) + 2) + 2 * w, "the engine stopped"
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-6)
+    sim.add_testbench(bench)
+    sim.run()
+    return dut, starts, outputs, col_cycles, falls
+
+
+def _check(bins, band, wanted, rng, **kwargs):
+    dut, starts, outputs, col_cycles, falls = _run(bins, band, wanted, rng, **kwargs)
+    assert [b for *_, b in starts] == list(wanted)
+    assert len(outputs) == len(starts)
+    xs = np.array([c + R for _, c, _ in starts])
+    want = model.describe_binned(band, np.full(len(xs), R), xs,
+                                 [b if b < bins else 0 for _, _, b in starts], bins)
+    index = {c: n for n, c in enumerate(col_cycles)}
+    for (t0, c, b), (t, got, o_bin), row in zip(starts, outputs, want):
+        assert o_bin == b
+        assert got == row.tobytes(), f"start column {c} (centre x={c + R}) bin {b}"
+        # The schedule: o_valid 264 cycles after the 37th column, 300 after the start when
+        # the columns came in consecutive cycles.
+        last = col_cycles[index[t0] + SIDE - 1]
+        assert t == last + dut.latency - (SIDE - 1)
+        if last == t0 + SIDE - 1:
+            assert t - t0 == dut.latency
+    # busy falls cycles_per_keypoint - 36 cycles after the 37th column of the patch.
+    for t0, _, _ in starts:
+        last = col_cycles[index[t0] + SIDE - 1]
+        assert last + dut.cycles_per_keypoint - (SIDE - 1) in falls
+    return dut, starts
+
+
+@pytest.mark.parametrize("bins", [8, 32])
+def test_photograph_back_to_back(photos, bins):
+    """Blurred photographs, a column every cycle, every keypoint started as busy falls: the
+    starts come exactly cycles_per_keypoint apart."""
+    rng = np.random.default_rng(bins)
+    wanted = _bins(bins, rng, 10)
+    band = _bands(photos, 300 * len(wanted), rng)
+    dut, starts = _check(bins, band, wanted, rng)
+    assert dut.cycles_per_keypoint == 270
+    assert np.diff([t for t, _, _ in starts]).tolist() == [270] * (len(starts) - 1)
+
+
+@pytest.mark.parametrize("bins", [8, 32])
+def test_photograph_gaps(photos, bins):
+    """Cycles without a column (30 %) and random delays before the starts."""
+    rng = np.random.default_rng(100 + bins)
+    wanted = _bins(bins, rng, 10)
+    band = _bands(photos, 320 * len(wanted), rng)
+    _check(bins, band, wanted, rng, gap=0.3, delay=0.3)
+
+
+@pytest.mark.parametrize("bins", [8, 32])
+def test_noise(bins):
+    """Uniform and extreme noise (every pixel differs from its neighbours: a column read from
+    the wrong ring position or overwritten too early changes the bits)."""
+    rng = np.random.default_rng(200 + bins)
+    wanted = _bins(bins, rng, 8)
+    _check(bins, _noise(300 * len(wanted), rng), wanted, rng, gap=0.1)
+
+
+def test_photograph_360(photos):
+    """B = 360: quadrant starts, odd bins, the five bins with rows of their own, and bins out
+    of range (360, 511: described as bin 0), back to back and with gaps."""
+    rng = np.random.default_rng(360)
+    wanted = [0, 90, 180, 270, 1, 359, 120, 330, 211, 360, 511]
+    band = _bands(photos, 300 * len(wanted), rng)
+    _check(360, band, wanted[:6], rng)
+    _check(360, _noise(300 * 5, rng), wanted[6:], rng, gap=0.2)
+
+
+def test_constant():
+    """A constant patch: every comparison is equal, so every bit is 0."""
+    rng = np.random.default_rng(1)
+    band = np.full((SIDE, 300 * 3), 173, dtype=np.uint8)
+    _check(32, band, [5, 16, 31], rng)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("bins", [4, 5, 12, 20, 90, 180, 360])
+def test_many_bins(photos, bins):
+    """Other B (folded with rows of their own, or stored whole) and many random bins."""
+    rng = np.random.default_rng(1000 + bins)
+    wanted = _bins(bins, rng, 40)
+    dut = BriefEngine(_config(bins))
+    # The bins with rows of their own, and the bins a quarter turn from them.
+    own = [b for b in dut.table_rows if b >= bins // 4 and dut.quarter_turns]
+    wanted[8:8] = own + [(b + bins // 4) % bins for b in own]
+    dut._MustUse__silence = True
+    band = _bands(photos, 320 * len(wanted), rng)
+    _check(bins, band, wanted, rng, gap=0.2, delay=0.3)
+
+
+@pytest.mark.parametrize("bins", [4, 5, 8, 12, 20, 32, 64, 90, 180, 360])
+def test_table_reproduces_lut(bins):
+    """For every bin, the table row and quadrant turn the engine uses are lut(B)'s offsets;
+    out-of-range bins use bin 0's."""
+    dut = BriefEngine(_config(bins))
+    for b in range(bins):
+        np.testing.assert_array_equal(dut.positions(b), model.lut(bins)[b])
+    top = (1 << dut.config.bin_bits) - 1
+    if top >= bins:
+        np.testing.assert_array_equal(dut.positions(top), model.lut(bins)[0])
+    dut._MustUse__silence = True
+
+
+def test_folding():
+    """Rows stored: a quarter of the bins plus the bins that are not turns (360: 5 of them)."""
+    expected = {4: 1, 5: 5, 8: 2, 32: 8, 90: 90, 180: 50, 360: 95}
+    for bins, rows in expected.items():
+        dut = BriefEngine(_config(bins))
+        assert len(dut.table_rows) == rows
+        assert dut.quarter_turns == (rows < bins)
+        assert dut.resources["table_bits"] == rows * PAIRS * 24
+        assert dut.resources["patch_bits"] == RING * SIDE * 8
+        dut._MustUse__silence = True
+    dut = BriefEngine(_config(360))
+    assert dut.table_rows[90:] == (120, 150, 210, 300, 330)
+    assert dut.decode(120) == (90, 0) and dut.decode(121) == (31, 1) and dut.decode(511) == (0, 0)
+    raises(ValueError, r"^Bin must be in 0\.\.511, not 512$", lambda: dut.decode(512))
+    dut._MustUse__silence = True
+
+
+def test_errors():
+    raises(TypeError, r"^Configuration must be an OrbConfig, not 32$", lambda: BriefEngine(32))
+    raises(ValueError, r"^BriefEngine needs an integer angle_bins in 4\.\.360, not None",
+           lambda: BriefEngine(OrbConfig(angle_bins=None)))
+
+
+def test_signature():
+    dut = BriefEngine(_config(360))
+    assert dut.config.angle_bins == dut.angle_bins == 360
+    assert len(dut.bin) == len(dut.o_bin) == 9
+    assert len(dut.descriptor) == PAIRS == 256
+    assert len(dut.column.as_value()) == 8 * SIDE
+    assert (dut.latency, dut.cycles_per_keypoint) == (300, 270)
+    dut._MustUse__silence = True
+
+
+#: hwsim's waivers plus two idioms of Amaranth's Verilog that this component has (waived for
+#: the whole core in sim/waivers.vlt too): constants written at their own width, which the
+#: operator extends as Amaranth defines, and the named copies of memory-port nets, which
+#: Yosys's memory cells do not read.
+_WAIVERS = hwsim.LINT_WAIVERS + """lint_off -rule WIDTHEXPAND
+""" + "".join(f"""lint_off -rule UNUSEDSIGNAL -file "*" -match "*: '{name}'"
+""" for name in ("addr1", "addr2", "wptr", "wr__data", "rom__addr"))
+
+
+@pytest.mark.parametrize("bins", [8, 360])
+def test_verilog(tmp_path, monkeypatch, bins):
+    """The Verilog converts (with the Icarus-safe post-processing) and lints clean."""
+    text = convert(BriefEngine(_config(bins)), "engine")
+    assert "module engine(" in text
+    for name in ("descriptor", "busy", "o_bin", "pixel1", "turn_u1"):
+        assert name in text
+    path = tmp_path / "engine.v"
+    path.write_text(text)
+    monkeypatch.setattr(hwsim, "LINT_WAIVERS", _WAIVERS)
+    hwsim.lint(path)
