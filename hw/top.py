@@ -79,6 +79,9 @@ class OrbTop(wiring.Component):
         if config.pixels_per_clock != 1:
             raise ValueError(f"pixels_per_clock must be 1 (2, 4 and 8 are not built yet), "
                              f"not {config.pixels_per_clock}")
+        if config.levels != 1:
+            raise ValueError(f"levels must be 1 (the pyramid is not built in hardware yet), "
+                             f"not {config.levels}")
         self._config = config
         self._timing = timing(config)
         super().__init__({

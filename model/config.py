@@ -1,11 +1,15 @@
 """The one configuration object shared by the model, the RTL generator, the simulators and sweeps."""
 
 import dataclasses
+import functools
 import json
+import math
+import numbers
 import tomllib
+from fractions import Fraction
 from pathlib import Path
 
-__all__ = ["OrbConfig", "ConfigError", "PIXEL_BITS"]
+__all__ = ["OrbConfig", "ConfigError", "PIXEL_BITS", "level_size"]
 
 #: Bits of one input pixel (8-bit grey).
 PIXEL_BITS = 8
@@ -22,6 +26,11 @@ _SCORES = ("opencv", "sad")
 _GAUSSIAN_NAMES = ("opencv", "float")
 _GAUSSIAN_Q = range(6, 17)      # kernel sum 2^q per axis
 _PIXELS_PER_CLOCK = (1, 2, 4, 8)
+_MAX_LEVELS = 8
+# scale_factor lies in (1, 2]: every level is smaller than the one it is resized from, and a
+# two-tap linear resize down by at most 2 reads every pixel of the previous level (no pixel
+# skipped, as cv2.ORB's pyramids at 1.2..2 do).
+_SCALE_MIN, _SCALE_MAX = 1.0, 2.0
 _BOOL_WORDS = {"true": True, "1": True, "yes": True, "on": True,
                "false": False, "0": False, "no": False, "off": False}
 
@@ -67,7 +76,15 @@ class OrbConfig:
         Keypoints need ``border <= x < width - border`` and the same for y; 21..min(w, h)//2 - 1.
     band_capacity : int or None
         Candidate keypoints one band of cells can hold, 1..65536; ``None`` derives it
-        (see :attr:`band_depth`).
+        (see :attr:`band_depth`, computed per level from the level's width).
+    levels : int
+        Pyramid levels, 1..8, and at most as many as keep every level large enough for the
+        border rule (``border <= min(w_l, h_l) // 2 - 1``; see :attr:`max_levels`). 1 by
+        default: the generated core builds one level, and one level is what the hardware
+        regressions compare.
+    scale_factor : float
+        Scale between consecutive levels, a number with ``1 < scale_factor <= 2`` (stored as a
+        float; 1.2 by default, as ``cv2.ORB``). Level sizes: :attr:`level_sizes`.
     """
 
     width: int = 640
@@ -84,6 +101,8 @@ class OrbConfig:
     cordic_iterations: int | None = None
     border: int = 31
     band_capacity: int | None = None
+    levels: int = 1
+    scale_factor: float = 1.2
 
     def __post_init__(self):
         def fail(name, allowed):
@@ -123,6 +142,17 @@ class OrbConfig:
         integer("cordic_iterations", 4, 24, allow_none=True)
         integer("border", 21, min(self.width, self.height) // 2 - 1)
         integer("band_capacity", 1, 65536, allow_none=True)
+        sf = self.scale_factor
+        if (isinstance(sf, bool) or not isinstance(sf, numbers.Real)
+                or not math.isfinite(float(sf)) or not _SCALE_MIN < float(sf) <= _SCALE_MAX):
+            fail("scale_factor", f"a number with {_SCALE_MIN:g} < scale_factor <= {_SCALE_MAX:g}")
+        object.__setattr__(self, "scale_factor", float(sf))
+        lv, top = self.levels, self.max_levels
+        if isinstance(lv, bool) or not isinstance(lv, int) or not 1 <= lv <= top:
+            why = "" if top == _MAX_LEVELS else (
+                f" (at {self.width}x{self.height}, scale_factor {self.scale_factor:g} and border "
+                f"{self.border}, level {top} would be too small for the border)")
+            fail("levels", f"an integer in 1..{top}{why}")
 
     # -- derived, read-only parameters: the one place each is computed ---------------------------
 
@@ -230,6 +260,51 @@ class OrbConfig:
         """Bits of an angle bin."""
         return max(1, ((self.angle_bins or 360) - 1).bit_length())
 
+    # -- pyramid ----------------------------------------------------------------------------------
+
+    @property
+    def max_levels(self):
+        """Most levels this frame, border and scale factor allow (1..8): every level must keep
+        ``border <= min(w_l, h_l) // 2 - 1``, the rule level 0 is held to."""
+        for n in range(2, _MAX_LEVELS + 1):
+            w, h = level_size(self.width, self.height, self.scale_factor, n - 1)
+            if self.border > min(w, h) // 2 - 1:
+                return n - 1
+        return _MAX_LEVELS
+
+    @property
+    def level_scales(self):
+        """Scale of each level against level 0, as ``cv2.ORB`` computes it: the float32 nearest
+        to ``float32(scale_factor) ** l`` (1.0 for level 0). Tuple of ``levels`` floats."""
+        return tuple(_level_scale(self.scale_factor, lv) for lv in range(self.levels))
+
+    @property
+    def level_sizes(self):
+        """``(width, height)`` of each level, level 0 first (:func:`level_size`)."""
+        return tuple(level_size(self.width, self.height, self.scale_factor, lv)
+                     for lv in range(self.levels))
+
+    def level_config(self, level):
+        """The configuration level ``level`` runs with: these fields with the level's width and
+        height and ``levels = 1``.
+
+        Every per-level parameter follows from it (``band_depth``, ``x_bits``, the border
+        rule, the cells). It is not validated again: a level may be narrower than 64 pixels
+        or than ``cell_size`` (its only cell column is then narrower), which only level 0 is
+        held to. Level 0 of a one-level configuration is the configuration itself.
+        """
+        if isinstance(level, bool) or not isinstance(level, int) or not 0 <= level < self.levels:
+            raise ConfigError(f"level must be an integer in 0..{self.levels - 1}, not {level!r}")
+        if self.levels == 1:
+            return self
+        w, h = self.level_sizes[level]
+        fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        fields.update(width=w, height=h, levels=1)
+        out = object.__new__(type(self))
+        for name, value in fields.items():
+            object.__setattr__(out, name, value)
+        return out
+
     # -- I/O --------------------------------------------------------------------------------------
 
     def to_dict(self):
@@ -292,6 +367,40 @@ class OrbConfig:
         return self.replace(**changes)
 
 
+def _round_float32(value):
+    """The float32 nearest to the rational ``value`` (> 0), ties to even, as a Python float."""
+    value = Fraction(value)
+    e = value.numerator.bit_length() - value.denominator.bit_length()
+    # Scale into [2**23, 2**24): 24 significant bits, as float32 keeps (normal numbers only:
+    # every value here lies within 2**-12..2**13).
+    e -= 24
+    while value / Fraction(2) ** e >= 2 ** 24:
+        e += 1
+    while value / Fraction(2) ** e < 2 ** 23:
+        e -= 1
+    return float(round(value / Fraction(2) ** e) * Fraction(2) ** e)
+
+
+@functools.cache
+def _level_scale(scale_factor, level):
+    return _round_float32(Fraction(_round_float32(scale_factor)) ** level)
+
+
+@functools.cache
+def level_size(width, height, scale_factor, level):
+    """``(width, height)`` of pyramid level ``level``, as ``cv2.ORB`` sizes its levels.
+
+    Measured on ``cv2.ORB`` as a black box (``tb/test_levels.py`` checks it against the level
+    widths ``cv2.ORB`` detects in): in float32 arithmetic, ``sigma = float32(s) ** level``
+    rounded to float32, ``inv = 1 / sigma`` rounded to float32, and each side is
+    ``W * inv`` rounded to float32 and then to an integer half to even (``cvRound``). This is
+    ``round(W / s**l)`` except near a half: at s = 1.2, 342 / 1.44 = 237.5 gives 237, not 238,
+    and 540 / 1.728 = 312.5 gives 312; at s = 2, 205 / 2 = 102.5 gives 102 and 203 / 2 gives 102.
+    """
+    inv = _round_float32(1 / Fraction(_level_scale(scale_factor, level)))
+    return tuple(round(_round_float32(Fraction(side) * Fraction(inv))) for side in (width, height))
+
+
 def _parse_value(name, text, current):
     """Turn the text of one ``--set`` value into the field's type."""
     low = text.lower()
@@ -308,6 +417,11 @@ def _parse_value(name, text, current):
             return text
     if name in ("angle_bins", "cordic_iterations", "band_capacity") and low in ("none", "derived"):
         return None
+    if name == "scale_factor":
+        try:
+            return float(text)
+        except ValueError:
+            raise ConfigError(f"scale_factor must be a number, not {text!r}") from None
     for base in (10, 0):
         try:
             return int(text, base)

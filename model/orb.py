@@ -6,7 +6,7 @@ matrices in ``cv2.ORB``'s conventions, so code written for ``cv2.ORB`` (and voca
 trained on its descriptors) takes them as they are:
 
 * ``pt`` at level-0 scale: ``(x * s**level, y * s**level)`` from the record's level
-  coordinates (``s`` = ``config.scale_factor``);
+  coordinates (``s**level`` = ``config.level_scales[level]``, float32 as in ``cv2.ORB``);
 * ``size`` = ``31 * s**level`` (the patch size of ``cv2.ORB``);
 * ``angle`` in degrees: the angle of the record's bin, ``360 * bin / angle_bins``, or the
   continuous angle from the ``reference`` backend with ``angle_bins=None``;
@@ -34,7 +34,8 @@ configuration's raises :class:`OrbInputError` (a core is built for one size).
 Pyramid levels. The records carry their level; ``ORB`` reads ``config.levels`` and
 ``config.scale_factor`` when the configuration has them and otherwise works on level 0 only
 (with ``scale_factor`` 1.2 for the budgets). ``compute`` describes keypoints of level ``l`` on
-the level image ``cv2.resize(level l-1, (round(W/s**l), round(H/s**l)), INTER_LINEAR_EXACT)``.
+the model's level image (:func:`orbacc.model.resize.pyramid`: level l-1 resized to
+``config.level_sizes[l]`` as ``cv2.resize(..., INTER_LINEAR_EXACT)`` does).
 """
 
 import numbers
@@ -43,7 +44,7 @@ import warnings
 import cv2
 import numpy as np
 
-from . import brief, gaussian, pipeline
+from . import brief, gaussian, pipeline, resize
 from . import reference as _reference
 from .config import OrbConfig
 from .distribution import DISTRIBUTIONS, level_budgets, select
@@ -95,14 +96,16 @@ def scale_factor_of(config):
 
 
 def level_size(config, level):
-    """``(width, height)`` of pyramid level ``level``: ``round(W / s**l)``, ``round(H / s**l)``."""
-    s = scale_factor_of(config) ** level
-    return round(config.width / s), round(config.height / s)
+    """``(width, height)`` of pyramid level ``level``: ``config.level_sizes[level]``
+    (about ``round(W / s**l)``, ``round(H / s**l)``; the exact rule is ``cv2.ORB``'s, see
+    :func:`orbacc.model.config.level_size`)."""
+    return config.level_sizes[level]
 
 
 def keypoints_from_features(features, config):
     """``cv2.KeyPoint`` list of :class:`~orbacc.model.Features` in the module's conventions."""
     s = scale_factor_of(config)
+    scales = getattr(config, "level_scales", None)
     if features.angle is not None:
         angle = np.asarray(features.angle, np.float64)
     else:
@@ -111,8 +114,13 @@ def keypoints_from_features(features, config):
     for x, y, score, a, lv in zip(features.x.tolist(), features.y.tolist(),
                                   features.score.tolist(), angle.tolist(),
                                   features.level.tolist()):
-        scale = s ** lv
-        out.append(cv2.KeyPoint(x=float(x * scale), y=float(y * scale),
+        if scales:          # cv2.ORB's float32 level scale and float32 products
+            scale = np.float32(scales[lv])
+            x, y = np.float32(x) * scale, np.float32(y) * scale
+        else:
+            scale = s ** lv
+            x, y = x * scale, y * scale
+        out.append(cv2.KeyPoint(x=float(x), y=float(y),
                                 size=float(PATCH_SIZE * scale), angle=float(a),
                                 response=float(score), octave=int(lv), class_id=-1))
     return out
@@ -331,10 +339,7 @@ class ORB:
             if not 0 <= k.octave < levels:
                 raise OrbInputError(f"keypoint octave {k.octave} is not a level of the "
                                     f"configuration (0..{levels - 1})")
-        pyramid = [img]
-        for lv in range(1, levels):
-            pyramid.append(cv2.resize(pyramid[-1], level_size(config, lv),
-                                      interpolation=cv2.INTER_LINEAR_EXACT))
+        pyramid = resize.pyramid(img, config)
         continuous = self.backend == "reference" and config.angle_bins is None
         out_kp = [None] * len(kps)
         out_desc = np.zeros((len(kps), 32), np.uint8)

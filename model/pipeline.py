@@ -1,29 +1,65 @@
 """The bit-exact golden model: the stages chained as the accelerator chains them.
 
-``extract(image, config)`` runs, on one 8-bit frame of the configured size:
+``extract(image, config)`` runs, on one 8-bit frame of the configured size and on every
+pyramid level of it (``config.levels``, level 0 being the frame):
 
-1. ``gaussian.blur`` (integer kernel) -> the blurred frame;
-2. ``fast.detect`` on the raw frame (or the blurred one with ``blur_before_fast``) at
+0. ``resize.pyramid``: level l is level l - 1 resized to ``config.level_sizes[l]`` (the
+   two-tap ``INTER_LINEAR_EXACT`` rule of ``model/resize.py``);
+1. ``gaussian.blur`` (integer kernel) -> the blurred level;
+2. ``fast.detect`` on the raw level (or the blurred one with ``blur_before_fast``) at
    ``effective_low``, with the configured score and the strong flag;
 3. ``nms.suppress``; 4. ``cells.in_border`` and ``cells.select``;
-5. ``moments.moments`` on the raw frame and ``cordic.to_bin``;
-6. ``brief.describe`` on the blurred frame with the rotation table row of each keypoint's bin.
+5. ``moments.moments`` on the raw level and ``cordic.to_bin``;
+6. ``brief.describe`` on the blurred level with the rotation table row of each keypoint's bin.
 
-Records come out in raster order. ``level`` is 0 (one pyramid level).
+**Levels.** Each level runs with ``config.level_config(l)``: the level's own width and height,
+so its own border rule (``border <= x < w_l - border``, the same for y), its own cells and bands
+anchored at its origin, and its own band buffer (``band_depth`` derived from its width unless
+``band_capacity`` is set); the thresholds, the blur, the bins and every other field are the
+same at every level. Records carry their level and their coordinates in that level's image.
+
+**Order.** With one level, records come out in raster order, as before. With more, the
+records of a band (one row of cells, or one image row without cells) leave together once the
+band is complete, and bands of different levels interleave by the moment of the input frame
+at which they complete:
+
+* the band of level l whose last row is ``y_last`` is complete when level-l row
+  ``min(y_last, h_l - 1 - border) + DESCRIBE_ROWS`` has been computed (the description of a
+  keypoint reads ``DESCRIBE_ROWS`` = 21 rows below it: the pattern's reach, 18, and the blur's
+  radius, 3; a keypoint lies at most ``h_l - 1 - border`` down, so that row is in the level);
+* level-l row r is computed once level-(l-1) row ``i1`` of the vertical resize taps of row r
+  has arrived (the second tap, ``min(i0 + 1, h_(l-1) - 1)``, whether or not its weight is 0),
+  and so on down to level 0: this gives the band's *release row*, a row of the input frame
+  (:func:`release_rows`);
+* records are sorted by (release row, level, y, x): bands by release row, a band of a lower
+  level first on equal rows, raster order within a band. Within one level this is raster
+  order.
+
+**Footer.** ``keypoints``, ``strong``, ``weak``, ``candidates``, ``overflow`` count over all
+levels and ``errors`` is 0, the keys and meaning of the one-level footer (which is unchanged).
+With more than one level, ``per_level`` holds one dict per level with those five counts of that
+level alone.
 """
 
 import dataclasses
 
 import numpy as np
 
-from . import brief, cells, cordic, fast, gaussian, moments, nms
+from . import brief, cells, cordic, fast, gaussian, moments, nms, resize
 
-__all__ = ["Features", "extract", "check_image", "candidates"]
+__all__ = ["Features", "extract", "check_image", "candidates", "over_levels", "release_rows",
+           "DESCRIBE_ROWS", "LEVEL_COUNTS"]
+
+#: Rows below a keypoint that its description reads: the pattern's reach and the blur radius.
+DESCRIBE_ROWS = brief.REACH + gaussian.RADIUS
+
+#: The footer counts kept per level (under ``per_level``) when there is more than one level.
+LEVEL_COUNTS = ("keypoints", "strong", "weak", "candidates", "overflow")
 
 
 @dataclasses.dataclass
 class Features:
-    """Keypoints and descriptors of one frame, in raster order.
+    """Keypoints and descriptors of one frame, in the model's order (raster order on one level).
 
     Attributes
     ----------
@@ -36,7 +72,8 @@ class Features:
     descriptors : numpy.ndarray of uint8, shape (N, 32)
         OpenCV byte and bit order.
     footer : dict
-        ``keypoints``, ``strong``, ``weak``, ``candidates``, ``overflow``, ``errors``.
+        ``keypoints``, ``strong``, ``weak``, ``candidates``, ``overflow``, ``errors``; with
+        more than one level also ``per_level`` (a list of dicts of :data:`LEVEL_COUNTS`).
     angle : numpy.ndarray of float64 or None
         Degrees in [0, 360): the continuous angle (reference, OpenCV) or the bin's angle.
     """
@@ -96,7 +133,7 @@ def candidates(image, blurred, config):
 
 
 def extract(image, config):
-    """Extract ORB features bit-exactly as the accelerator does.
+    """Extract ORB features bit-exactly as the accelerator does, on every level.
 
     Parameters
     ----------
@@ -107,9 +144,14 @@ def extract(image, config):
     Returns
     -------
     Features
+        In the order of the module docstring, ``level`` and level coordinates per record.
     """
     config.require_exact()
-    img = check_image(image, config)
+    return over_levels(check_image(image, config), config, _extract_level)
+
+
+def _extract_level(img, config):
+    """:func:`extract` on one level image, ``config`` being that level's configuration."""
     blurred = gaussian.blur(img, config.gaussian)
     y, x, score, strong, footer = candidates(img, blurred, config)
     m10, m01 = moments.moments(img, y, x)
@@ -120,3 +162,63 @@ def extract(image, config):
                     angle_bin=bins.astype(np.int32), strong=strong, level=np.zeros(n, np.int32),
                     descriptors=desc, footer=footer,
                     angle=cordic.bin_angle(bins, config.angle_bins))
+
+
+def release_rows(config, level, y):
+    """The release row (module docstring) of the bands of records at rows ``y`` of ``level``.
+
+    Parameters
+    ----------
+    config : OrbConfig
+    level : int
+    y : array of int
+        Rows in the level's image.
+
+    Returns
+    -------
+    numpy.ndarray of int64
+        Rows of the input frame (level 0).
+    """
+    lc = config.level_config(level)
+    rows = lc.band_rows
+    last = np.minimum((np.asarray(y, np.int64) // rows + 1) * rows, lc.height) - 1
+    need = np.minimum(last, lc.height - 1 - lc.border) + DESCRIBE_ROWS
+    sizes = config.level_sizes
+    for lv in range(level, 0, -1):
+        _, i1, _, _ = resize.taps(sizes[lv - 1][1], sizes[lv][1])
+        need = i1[need]
+    return need
+
+
+def over_levels(image, config, run):
+    """Run ``run(level_image, level_config) -> Features`` on every level and merge the records.
+
+    ``image`` is the checked level-0 frame. With one level this is ``run(image, config)``;
+    otherwise the level images come from :func:`resize.pyramid`, each record gets its level, and
+    records and footers are merged as the module docstring says.
+    """
+    if config.levels == 1:
+        return run(image, config)
+    parts = []
+    for lv, img in enumerate(resize.pyramid(image, config)):
+        f = run(img, config.level_config(lv))
+        f.level = np.full(len(f), lv, np.int32)
+        parts.append(f)
+    level = np.concatenate([f.level for f in parts])
+    y = np.concatenate([f.y for f in parts])
+    x = np.concatenate([f.x for f in parts])
+    release = np.concatenate([release_rows(config, lv, f.y) for lv, f in enumerate(parts)])
+    order = np.lexsort((x, y, level, release))
+    per_level = [{k: int(f.footer[k]) for k in LEVEL_COUNTS} for f in parts]
+    footer = {k: sum(p[k] for p in per_level) for k in LEVEL_COUNTS}
+    footer["errors"] = 0
+    footer["per_level"] = per_level
+    angle = (None if any(f.angle is None for f in parts)
+             else np.concatenate([np.asarray(f.angle) for f in parts])[order])
+    return Features(x=x[order], y=y[order],
+                    score=np.concatenate([f.score for f in parts])[order],
+                    angle_bin=np.concatenate([f.angle_bin for f in parts])[order],
+                    strong=np.concatenate([f.strong for f in parts])[order],
+                    level=level[order],
+                    descriptors=np.concatenate([f.descriptors for f in parts])[order],
+                    footer=footer, angle=angle)

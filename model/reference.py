@@ -18,17 +18,17 @@ the keypoints.
 The descriptor samples the float32 blur (``gaussian.blur_float``, as inside ``cv2.ORB``) when
 ``gaussian="float"``, or the configured integer blur otherwise, with the pattern steered to the
 angle (``brief.steer``). With ``gaussian="float"``, ``angle_bins=None`` and ``cell_size=0``
-(plain FAST at one threshold), one pyramid level, ``extract`` is ``cv2.ORB`` with
-``scoreType=ORB_FAST_SCORE``, ``edgeThreshold=31``, ``patchSize=31`` and ``nfeatures`` above the
-keypoint count: the same keypoints, angles (float32 values, exactly) and descriptors (every
-bit). With ``angle_bins`` set the reference still reports the bin its angle rounds to (half up),
-for comparison with the model.
+(plain FAST at one threshold), ``extract`` is ``cv2.ORB`` with ``scoreType=ORB_FAST_SCORE``,
+``edgeThreshold=31``, ``patchSize=31``, ``nfeatures`` above the keypoint count and the same
+``nlevels`` and ``scaleFactor``: the same keypoints per level, angles (float32 values,
+exactly) and descriptors (every bit). With ``angle_bins`` set the reference still reports the
+bin its angle rounds to (half up), for comparison with the model.
 """
 
 import numpy as np
 
 from . import brief, gaussian, moments
-from .pipeline import Features, candidates, check_image
+from .pipeline import Features, candidates, check_image, over_levels
 
 __all__ = ["extract", "angles", "exact_angles", "blur", "describe"]
 
@@ -74,13 +74,20 @@ def describe(blurred, y, x, angle):
 def extract(image, config):
     """Extract features with continuous angles; any configuration is accepted.
 
+    Every level of ``config.levels`` runs as in :func:`orbacc.model.extract` (the same pyramid,
+    per-level rules, order and footer).
+
     Returns
     -------
     Features
         ``angle`` holds the continuous angles (:func:`angles`); ``angle_bin`` the nearest bin,
         or -1 when ``angle_bins`` is None.
     """
-    img = check_image(image, config)
+    return over_levels(check_image(image, config), config, _extract_level)
+
+
+def _extract_level(img, config):
+    """:func:`extract` on one level image (``config``: that level's configuration)."""
     blurred = blur(img, config)
     # FAST on a float blur is not defined by the hardware; detection always uses integer data.
     fast_input = gaussian.blur(img, "opencv" if config.gaussian == "float" else config.gaussian)

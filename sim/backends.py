@@ -122,6 +122,8 @@ def _check_config(config):
     if config.pixels_per_clock != 1:
         raise ConfigError(f"pixels_per_clock={config.pixels_per_clock} is not built yet; "
                           f"the generated core takes 1")
+    if config.levels != 1:
+        raise ConfigError(f"levels={config.levels} is not built yet; the generated core takes 1")
 
 
 def _design_stamp(config):

@@ -82,7 +82,8 @@ Units (:data:`COLUMN_UNITS`, also under ``units`` in ``sweep.json``)
       ``float`` or q (kernel sum 2^q per axis); ``angle_bins``: bins per turn (a bin is 360/B
       degrees); ``cordic_iterations``: CORDIC stages; ``band_capacity``: admitted candidates
       per band of cells; ``score``: ``opencv`` or ``sad``; ``blur_before_fast``: ``true`` or
-      ``false``.
+      ``false``; ``levels``: pyramid levels; ``scale_factor``: ratio of consecutive level
+      sizes.
     - ``rot_err_*``, ``dg_err_*``: fraction (0..1) of the selected keypoints whose
       nearest-Hamming match is wrong.
     - ``desc_dist``, ``ref_mean_hamming``: bits (mean Hamming distance, 0..256).
@@ -503,6 +504,7 @@ COLUMN_UNITS = {
     "cell_size": "pixels", "score": "name", "blur_before_fast": "boolean",
     "gaussian": "name or q (kernel sum 2^q)", "angle_bins": "bins per turn",
     "cordic_iterations": "stages", "border": "pixels", "band_capacity": "candidates per band",
+    "levels": "pyramid levels", "scale_factor": "ratio",
     "rot_err_mean": "fraction", "dg_err_mean": "fraction", "desc_dist": "bits",
     "repeatability": "fraction", "ref_precision": "fraction", "ref_recall": "fraction",
     "ref_jaccard": "fraction", "ref_angle_within_half_bin": "fraction",
