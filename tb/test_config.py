@@ -26,6 +26,7 @@ SPEC_DEFAULTS = {
     "threshold_high": 20, "threshold_low": 7, "cell_size": 32, "score": "opencv",
     "blur_before_fast": False, "gaussian": "opencv", "angle_bins": 32,
     "cordic_iterations": None, "border": 31, "band_capacity": None,
+    "levels": 1, "scale_factor": 1.2,
 }
 
 
@@ -81,6 +82,11 @@ BAD_VALUES = [
     ("border", 20), ("border", 0), ("border", 240), ("border", True), ("border", 31.0),
     ("band_capacity", 0), ("band_capacity", 65537), ("band_capacity", True),
     ("band_capacity", 16.0),
+    ("levels", 0), ("levels", 9), ("levels", -1), ("levels", 2.0), ("levels", True),
+    ("levels", "4"), ("levels", None),
+    ("scale_factor", 1.0), ("scale_factor", 1), ("scale_factor", 0.5), ("scale_factor", 2.0001),
+    ("scale_factor", 3), ("scale_factor", float("inf")), ("scale_factor", float("nan")),
+    ("scale_factor", True), ("scale_factor", "1.2"), ("scale_factor", None),
 ]
 
 
@@ -136,6 +142,10 @@ def test_messages_say_what_is_allowed():
         OrbConfig(gaussian=3)
     with pytest.raises(ConfigError, match=r"4\.\.360"):
         OrbConfig(angle_bins=2)
+    with pytest.raises(ConfigError, match=r"1\.\.8"):
+        OrbConfig(levels=9)
+    with pytest.raises(ConfigError, match=r"1 < scale_factor <= 2"):
+        OrbConfig(scale_factor=1.0)
 
 
 GOOD_VALUES = [
@@ -147,6 +157,8 @@ GOOD_VALUES = [
     ("angle_bins", 4), ("angle_bins", 360), ("angle_bins", None),
     ("cordic_iterations", 4), ("cordic_iterations", 24), ("border", 21), ("border", 239),
     ("band_capacity", 1), ("band_capacity", 65536),
+    ("levels", 1), ("levels", 4), ("levels", 8), ("scale_factor", 1.2), ("scale_factor", 2.0),
+    ("scale_factor", 2), ("scale_factor", 1.0001), ("scale_factor", 1.5),
 ]
 
 
@@ -357,3 +369,101 @@ def test_bit_widths():
     assert OrbConfig(width=1024, height=1024).y_bits == 10
     assert OrbConfig(score="opencv").score_bits == 8
     assert OrbConfig(score="sad").score_bits == 12
+
+
+# -- pyramid ----------------------------------------------------------------------------------
+
+def test_scale_factor_is_stored_as_float():
+    c = OrbConfig(scale_factor=2)
+    assert c.scale_factor == 2.0 and type(c.scale_factor) is float
+    assert c == OrbConfig(scale_factor=2.0)
+    import numpy as np
+    assert type(OrbConfig(scale_factor=np.float32(1.5)).scale_factor) is float
+
+
+# Sizes stated in model/config.py's level_size docstring and in docs/spec.md (measured on
+# cv2.ORB; tb/test_levels.py measures them again).
+LEVEL_SIZES = [
+    ((640, 480, 1.2, 4), [(640, 480), (533, 400), (444, 333), (370, 278)]),
+    ((342, 540, 1.2, 3), [(342, 540), (285, 450), (237, 375)]),      # 342 / 1.44 = 237.5 -> 237
+    ((540, 540, 1.2, 4), [(540, 540), (450, 450), (375, 375), (312, 312)]),  # 312.5 -> 312
+    ((205, 203, 2.0, 2), [(205, 203), (102, 102)]),                  # 102.5 -> 102, 101.5 -> 102
+]
+
+
+@pytest.mark.parametrize("args,sizes", LEVEL_SIZES, ids=[str(a) for a, _ in LEVEL_SIZES])
+def test_level_sizes(args, sizes):
+    w, h, s, n = args
+    c = OrbConfig(width=w, height=h, scale_factor=s, levels=n, border=21 if w < 300 else 31)
+    assert c.level_sizes == tuple(sizes)
+    assert OrbConfig(width=w, height=h, border=21).level_sizes == (sizes[0],)
+
+
+def test_level_scales_are_float32_powers():
+    import numpy as np
+    c = OrbConfig(levels=8)
+    assert c.level_scales[0] == 1.0 and len(c.level_scales) == 8
+    for lv, v in enumerate(c.level_scales):
+        assert v == float(np.float32(float(np.float32(1.2)) ** lv))
+        assert abs(v - 1.2 ** lv) < 1e-6 * 1.2 ** lv
+
+
+def test_levels_bound_depends_on_frame():
+    # 600 x 400 at s = 2: 300 x 200, 150 x 100, 75 x 50; with border 31 a level needs
+    # min(w, h) // 2 - 1 >= 31, so 75 x 50 (24) is out and three levels are the most.
+    assert OrbConfig(width=600, height=400, scale_factor=2.0, levels=3).max_levels == 3
+    with pytest.raises(ConfigError, match=r"levels must be an integer in 1\.\.3 .*not 4"):
+        OrbConfig(width=600, height=400, scale_factor=2.0, levels=4)
+    # With border 21 the 75 x 50 level fits (24 >= 21), and 37 x 25 does not.
+    assert OrbConfig(width=600, height=400, scale_factor=2.0, border=21, levels=4).max_levels == 4
+    assert OrbConfig().max_levels == 8
+    # 64 x 64 at 1.2: 53 x 53 (25), 44 x 44 (21), 37 x 37 (17).
+    assert OrbConfig(width=64, height=64, border=21).max_levels == 3
+    with raises_naming("levels", 4):
+        OrbConfig(width=64, height=64, border=21, levels=4)
+    assert OrbConfig(width=64, height=64, border=31).max_levels == 1
+    with raises_naming("levels", 2):
+        OrbConfig(width=64, height=64, border=31, levels=2)
+
+
+def test_level_config():
+    c = OrbConfig(levels=4)
+    assert c.level_config(0).width == 640 and c.level_config(0).levels == 1
+    lc = c.level_config(2)
+    assert (lc.width, lc.height, lc.levels) == (444, 333, 1)
+    # band_depth: ceil(444 * 32 / 16 / 256) * 256 for the level's own width.
+    assert lc.band_depth == 1024 and c.level_config(0).band_depth == 1280
+    assert (lc.x_bits, lc.y_bits) == (9, 9)
+    assert all(getattr(lc, f) == getattr(c, f) for f in SPEC_DEFAULTS
+               if f not in ("width", "height", "levels"))
+    assert OrbConfig(levels=4, band_capacity=77).level_config(3).band_depth == 77
+    assert OrbConfig(levels=4, cell_size=0).level_config(1).band_depth == (533 - 62 + 1) // 2
+    one = OrbConfig()
+    assert one.level_config(0) is one
+    for bad in (4, -1, 1.0, True):
+        with pytest.raises(ConfigError, match="level"):
+            c.level_config(bad)
+
+
+def test_pyramid_fields_in_files_and_overrides(tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_text("levels = 4\nscale_factor = 1.5\n")
+    assert OrbConfig.load(p) == OrbConfig(levels=4, scale_factor=1.5)
+    p.write_text("scale_factor = 2\n")
+    assert OrbConfig.load(p).scale_factor == 2.0
+    p.write_text("levels = 4.0\n")
+    with raises_naming("levels", 4.0):
+        OrbConfig.load(p)
+    c = OrbConfig(levels=8, scale_factor=1.3)
+    j = tmp_path / "c.json"
+    j.write_text(json.dumps(c.to_dict()))
+    assert OrbConfig.load(j) == c and OrbConfig.from_dict(c.to_dict()) == c
+    assert c.to_dict()["levels"] == 8 and c.to_dict()["scale_factor"] == 1.3
+    o = OrbConfig().with_overrides(["levels=4", "scale_factor=1.25"])
+    assert o == OrbConfig(levels=4, scale_factor=1.25)
+    assert OrbConfig().with_overrides(["scale_factor=2"]).scale_factor == 2.0
+    for item, pattern in (("scale_factor=abc", r"scale_factor.*'abc'"),
+                          ("scale_factor=1", r"scale_factor.*1\.0"),
+                          ("levels=1.5", r"levels.*'1\.5'"), ("levels=9", r"levels.*9")):
+        with pytest.raises(ConfigError, match=pattern):
+            OrbConfig().with_overrides([item])
