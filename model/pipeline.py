@@ -53,6 +53,8 @@ __all__ = ["Features", "extract", "check_image", "candidates", "over_levels", "r
 #: Rows below a keypoint that its description reads: the pattern's reach and the blur radius.
 DESCRIBE_ROWS = brief.REACH + gaussian.RADIUS
 
+_RING_RADIUS = max(max(abs(dx), abs(dy)) for dx, dy in fast.RING)
+
 #: The footer counts kept per level (under ``per_level``) when there is more than one level.
 LEVEL_COUNTS = ("keypoints", "strong", "weak", "candidates", "overflow")
 
@@ -120,9 +122,15 @@ def candidates(image, blurred, config):
     (y, x, score, strong, footer)
         The surviving keypoints in raster order and the footer counts.
     """
-    corners = fast.detect(blurred if config.blur_before_fast else image, config)
-    keep = nms.suppress(corners, image.shape)
-    y, x, score, strong = corners.y[keep], corners.x[keep], corners.score[keep], corners.strong[keep]
+    # Only corners within one pixel of the border area matter (a candidate's NMS neighbours),
+    # so FAST and NMS run on the crop that tests exactly those: the same candidates, faster.
+    m = config.border - 1 - _RING_RADIUS
+    src = blurred if config.blur_before_fast else image
+    crop = src[m:config.height - m, m:config.width - m]
+    corners = fast.detect(crop, config)
+    keep = nms.suppress(corners, crop.shape)
+    y, x = corners.y[keep] + np.int32(m), corners.x[keep] + np.int32(m)
+    score, strong = corners.score[keep], corners.strong[keep]
     inside = cells.in_border(y, x, config)
     y, x, score, strong = y[inside], x[inside], score[inside], strong[inside]
     survive, overflow = cells.select(y, x, strong, config)

@@ -1,16 +1,19 @@
 #!/usr/bin/env python3
-"""Time the golden model against cv2.ORB (nlevels=1) on the same 640x480 photograph.
+"""Time the golden model against cv2.ORB at 1, 4 and 8 pyramid levels on one 640x480 photograph.
 
-Both run in this process on the same frame; each figure is the median of --runs runs after one
-warm-up. cv2.ORB is asked for as many features as it can find (nfeatures=100000, FAST score,
-threshold 20, edge 31), so it computes as many descriptors as the model does; the line
-"cv2.ORB default" is the 500-feature default for scale. The target (``docs/spec.md``) is
-model <= 5x ORB.
+Both run in this process on the same frame, one after the other in each round, so that both see
+the same machine load; each figure is the median of --runs rounds after one warm-up. cv2.ORB
+has the same levels and scale factor as the model and is asked for as many features as it can
+find (nfeatures=100000, FAST score, threshold_high, edge 31), so it describes every keypoint as
+the model does; the float reference and the 500-feature default of cv2.ORB are shown at one
+level for scale. The target (``docs/spec.md``) is model <= 5x cv2.ORB at every level count.
 
-    python scripts/bench_model.py [--image skimage:astronaut] [--runs 15] [--set k=v ...]
+    python scripts/bench_model.py [--image skimage:astronaut] [--runs 15] [--levels 1 4 8]
+                                  [--set k=v ...]
 """
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -22,45 +25,68 @@ from orbacc.model import OrbConfig, extract, reference
 from orbacc.sim.images import load_image
 
 
-def _median_ms(fn, runs):
-    fn()
-    times = []
-    for _ in range(runs):
-        t = time.perf_counter()
+def _medians_ms(fns, runs):
+    """Median milliseconds of each function, run in turn in each of ``runs`` rounds."""
+    for fn in fns:
         fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times) * 1e3
+    times = [[] for _ in fns]
+    for _ in range(runs):
+        for fn, out in zip(fns, times):
+            t = time.perf_counter()
+            fn()
+            out.append(time.perf_counter() - t)
+    return [statistics.median(t) * 1e3 for t in times]
+
+
+def _orb(config, levels, nfeatures=100000):
+    return cv2.ORB_create(nfeatures=nfeatures, nlevels=levels, scaleFactor=config.scale_factor,
+                          edgeThreshold=31, patchSize=31, fastThreshold=config.threshold_high,
+                          scoreType=cv2.ORB_FAST_SCORE)
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--image", default="skimage:astronaut")
     ap.add_argument("--runs", type=int, default=15)
+    ap.add_argument("--levels", type=int, nargs="+", default=[1, 4, 8])
     ap.add_argument("--set", dest="overrides", nargs="+", action="extend", default=[])
     args = ap.parse_args(argv)
-    config = OrbConfig().with_overrides(args.overrides)
+    base = OrbConfig().with_overrides(args.overrides)
     img, _ = load_image(args.image)
-    img = cv2.resize(img, (config.width, config.height), interpolation=cv2.INTER_AREA)
+    img = cv2.resize(img, (base.width, base.height), interpolation=cv2.INTER_AREA)
 
-    orb_all = cv2.ORB_create(nfeatures=100000, nlevels=1, edgeThreshold=31, patchSize=31,
-                             fastThreshold=config.threshold_high, scoreType=cv2.ORB_FAST_SCORE)
-    orb_500 = cv2.ORB_create(nlevels=1)
-    n_orb = len(orb_all.detect(img, None))
-    n_model = len(extract(img, config))
-    rows = [
-        ("golden model (orbacc.model.extract)", _median_ms(lambda: extract(img, config), args.runs), n_model),
-        ("float reference", _median_ms(lambda: reference.extract(img, config.replace(gaussian="float", angle_bins=None)), args.runs), n_model),
-        ("cv2.ORB all features, FAST score", _median_ms(lambda: orb_all.detectAndCompute(img, None), args.runs), n_orb),
-        ("cv2.ORB default (500, Harris)", _median_ms(lambda: orb_500.detectAndCompute(img, None), args.runs), 500),
-    ]
-    print(f"{args.image} resized to {config.width}x{config.height}; cv2 {cv2.__version__}, "
-          f"numpy {np.__version__}, {cv2.getNumThreads()} OpenCV threads; median of {args.runs}")
-    print(f"{'':40s} {'ms':>8s} {'keypoints':>10s} {'x ORB':>7s}")
-    base = rows[2][1]
-    for name, ms, n in rows:
-        print(f"{name:40s} {ms:8.2f} {n:10d} {ms / base:7.2f}")
-    ratio = rows[0][1] / base
-    print(f"ratio model / cv2.ORB = {ratio:.2f} (target <= 5)")
+    rows = []
+    for levels in args.levels:
+        config = base.replace(levels=levels)
+        orb = _orb(config, levels)
+        n_model = len(extract(img, config))
+        n_orb = len(orb.detect(img, None))
+        fns = [lambda: extract(img, config), lambda: orb.detectAndCompute(img, None)]
+        names = [f"golden model, {levels} level(s)", f"cv2.ORB all features, {levels} level(s)"]
+        counts = [n_model, n_orb]
+        if levels == 1:
+            ref_config = config.replace(gaussian="float", angle_bins=None)
+            orb_500 = cv2.ORB_create(nlevels=1)
+            fns += [lambda: reference.extract(img, ref_config),
+                    lambda: orb_500.detectAndCompute(img, None)]
+            names += ["float reference, 1 level", "cv2.ORB default (500, Harris), 1 level"]
+            counts += [n_model, 500]
+        ms = _medians_ms(fns, args.runs)
+        rows.append((levels, list(zip(names, ms, counts))))
+
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"{args.image} resized to {base.width}x{base.height}, scale factor {base.scale_factor:g}; "
+          f"cv2 {cv2.__version__}, numpy {np.__version__}, {cv2.getNumThreads()} OpenCV threads; "
+          f"median of {args.runs}; load average {load:.1f} on {os.cpu_count()} cores")
+    print(f"{'':42s} {'ms':>8s} {'keypoints':>10s} {'x ORB':>7s}")
+    ratios = []
+    for levels, lines in rows:
+        orb_ms = lines[1][1]
+        for name, ms, n in lines:
+            print(f"{name:42s} {ms:8.2f} {n:10d} {ms / orb_ms:7.2f}")
+        ratios.append((levels, lines[0][1] / orb_ms))
+    print("ratio model / cv2.ORB: " + ", ".join(f"{r:.2f} at {lv} level(s)" for lv, r in ratios)
+          + " (target <= 5)")
     return 0
 
 
