@@ -127,14 +127,29 @@ def test_level_sizes_are_cv2_orbs(w, h, s, lv, other):
     assert [m for m in measured] == list(config.level_sizes)
 
 
-@pytest.mark.slow
+def _other_rules(w, s, lv):
+    """Widths of level ``lv`` under other plausible float rules than cv2.ORB's."""
+    f32 = np.float32
+    prod = f32(1)
+    for _ in range(lv):
+        prod = prod * f32(s)                      # float32 product repeated lv times
+    dbl = 1.0
+    for _ in range(lv):
+        dbl = float(f32(dbl * s))                  # products in double, each rounded to float32
+    return {"round": round(w / s ** lv),
+            "repeated float32 product": int(np.rint(f32(w) * (f32(1) / prod))),
+            "power of the double s": _f32_round(w, s, lv),
+            "products in double": int(np.rint(f32(w) * (f32(1) / f32(dbl))))}
+
+
 @pytest.mark.parametrize("w,s,lv", [(954, 1.1876401804331926, 3), (1041, 1.6098795540741704, 3),
                                     (980, 1.2, 7), (521, 1.1, 5), (637, 1.1629164702508255, 5),
                                     (1160, 1.15, 6), (672, 1.6288445119386203, 3)])
 def test_level_sizes_are_cv2_orbs_more(w, s, lv):
-    # Cases where float32 powers by repeated multiplication, or the power in double, differ.
     config = OrbConfig(width=w, height=w, scale_factor=s, levels=lv + 1, border=21)
-    assert orb_level_sizes(w, w, s, lv + 1, seeds=(0,))[lv][0] == config.level_sizes[lv][0]
+    want = config.level_sizes[lv][0]
+    assert any(v != want for v in _other_rules(w, s, lv).values()), "the case tells no rule apart"
+    assert orb_level_sizes(w, w, s, lv + 1, seeds=(0,))[lv][0] == want
 
 
 # -- the measured fact ------------------------------------------------------------------------
