@@ -199,7 +199,9 @@ def prepare_ip(config=None, sim="verilator", *, ip_dir=None, waves=False, note=N
 
     Without ``ip_dir``, the IP folder of ``config`` (default name, inferred memories) is
     written into ``<cache>/ip-src-<hash>`` (kept while the design is unchanged); with it, the
-    folder's own files are used.
+    folder's own files are used. Either way the build compiles copies of them in
+    ``<build folder>/src``, so that the same Verilog is the same build wherever it comes
+    from.
 
     Returns
     -------
@@ -212,6 +214,7 @@ def prepare_ip(config=None, sim="verilator", *, ip_dir=None, waves=False, note=N
         If ``ip_dir`` is not an IP folder of ``orbacc generate``.
     """
     from . import backends
+    from .verilog import write_if_changed
 
     started = time.perf_counter()
     if ip_dir is not None:
@@ -253,9 +256,16 @@ def prepare_ip(config=None, sim="verilator", *, ip_dir=None, waves=False, note=N
         generated = time.perf_counter() - started
     key = _content_key(sim, waves, top, [*files, waivers])
     build_dir = backends.cache_root() / f"ip-{sim}{'-waves' if waves else ''}-{key}"
-    return {"config": config, "top": top, "sources": [Path(f).resolve() for f in files],
-            "waivers": Path(waivers).resolve(), "build_dir": build_dir,
-            "generate_seconds": generated}
+    # The build compiles copies in its own folder: the same Verilog from another folder is the
+    # same build (Verilator would otherwise redo it for the new paths).
+    copies = []
+    for path in [*files, waivers]:
+        copy = build_dir / "src" / Path(path).name
+        copy.parent.mkdir(parents=True, exist_ok=True)
+        write_if_changed(copy, Path(path).read_text())
+        copies.append(copy)
+    return {"config": config, "top": top, "sources": copies[:-1], "waivers": copies[-1],
+            "build_dir": build_dir, "generate_seconds": generated}
 
 
 # -- running ----------------------------------------------------------------------------------

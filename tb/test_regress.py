@@ -12,6 +12,7 @@ is built. Slow: ``--waves`` (a build with tracing), Icarus, backpressure with ra
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 import xml.etree.ElementTree as ElementTree
@@ -102,11 +103,21 @@ def test_wheel_holds_what_regress_needs(tmp_path, images, capsys):
     """``pip wheel`` packs the cocotb module, the regression, the IP writer and the waivers;
     a regression runs from the unpacked wheel (on the build of the tests above)."""
     _require("verilator")
-    done = subprocess.run([sys.executable, "-m", "pip", "wheel", str(ROOT), "-w",
-                           str(tmp_path / "w"), "--no-deps", "--no-build-isolation", "-q"],
-                          capture_output=True, text=True)
-    if done.returncode != 0 and "No module named" in done.stderr:
-        pytest.skip(f"pip cannot build the wheel here: {done.stderr.strip().splitlines()[-1]}")
+    # A copy of the sources, so that the build leaves nothing in the checkout.
+    source = tmp_path / "src"
+    for name in ("pyproject.toml", "README.md"):
+        source.mkdir(exist_ok=True)
+        shutil.copy(ROOT / name, source / name)
+    for package in ("hw", "model", "sim"):
+        shutil.copytree(ROOT / package, source / package,
+                        ignore=shutil.ignore_patterns("__pycache__"))
+    quiet = {k: v for k, v in os.environ.items() if k != "PYTHONWARNINGS"}     # pip's own
+    done = subprocess.run([sys.executable, "-m", "pip", "wheel", str(source), "-w",
+                           str(tmp_path / "w"), "--no-deps", "-q"],
+                          capture_output=True, text=True, env=quiet)
+    if done.returncode != 0 and re.search(r"No matching distribution|Could not find a version|"
+                                          r"Network is unreachable|connection", done.stderr, re.I):
+        pytest.skip(f"pip cannot fetch the build backend: {done.stderr.strip().splitlines()[-1]}")
     assert done.returncode == 0, done.stderr
     (wheel,) = (tmp_path / "w").glob("orbacc-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
@@ -151,10 +162,10 @@ def test_regress_bad_input(tmp_path, capsys, argv, message):
 
 
 def test_default_frames_have_the_configured_size():
-    config = OrbConfig().with_overrides(["width=1000", "height=40", "border=15", "cell_size=0"])
+    config = OrbConfig().with_overrides(["width=1000", "height=64", "border=21", "cell_size=0"])
     names, frames = regress.default_frames(config, 6)
     assert len(frames) == 6 and names[4] == names[0]
-    assert all(f.shape == (40, 1000) and f.dtype == np.uint8 for f in frames)
+    assert all(f.shape == (64, 1000) and f.dtype == np.uint8 for f in frames)
 
 
 @pytest.mark.slow
@@ -177,3 +188,22 @@ def test_regress_backpressure(sim, capsys):
     _require(sim)
     assert main(["regress", "--set", *SMALL, "--sim", sim, "--frames", "2", "--valid-duty",
                  "0.7", "--ready-duty", "0.2", "--seed", "3"]) == 0, capsys.readouterr().err
+
+
+# -- orbacc report ----------------------------------------------------------------------------
+
+def test_cli_report(tmp_path, monkeypatch, capsys):
+    """``orbacc report SWEEP_DIR -o FILE.md``: the report of ``orbacc.sim.report``, one line
+    on stderr; a folder without a sweep is bad input (exit 2, one line)."""
+    from test_report import _row, _sweep_dir
+
+    monkeypatch.setenv("ORBACC_CACHE", str(tmp_path / "cache"))
+    rows = [_row(18, 30000, 0.10, 0.21), _row(30, 31000, 0.04, 0.18)]
+    out = tmp_path / "docs" / "results.md"
+    assert main(["report", str(_sweep_dir(tmp_path, rows)), "-o", str(out)]) == 0
+    err = _lines(capsys)
+    assert len(err) == 1 and err[0].startswith("orbacc report: wrote ")
+    assert "angle_bins=30" in out.read_text() and (out.parent / "results" / "pareto.png").exists()
+    assert main(["report", str(tmp_path / "nothing"), "-o", str(out)]) == 2
+    err = _lines(capsys)
+    assert len(err) == 1 and err[0].startswith("orbacc: error: cannot read ")
