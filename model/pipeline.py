@@ -37,8 +37,9 @@ at which they complete:
 
 **Footer.** ``keypoints``, ``strong``, ``weak``, ``candidates``, ``overflow`` count over all
 levels and ``errors`` is 0, the keys and meaning of the one-level footer (which is unchanged).
-With more than one level, ``per_level`` holds one dict per level with those five counts of that
-level alone.
+With more than one level, ``level<l>_<count>`` (``level0_keypoints``, ``level0_strong``, ...,
+``level7_overflow``: :func:`level_key`) gives each of those five counts for level l alone, so the
+footer stays a flat mapping of names to integers.
 """
 
 import dataclasses
@@ -48,14 +49,14 @@ import numpy as np
 from . import brief, cells, cordic, fast, gaussian, moments, nms, resize
 
 __all__ = ["Features", "extract", "check_image", "candidates", "over_levels", "release_rows",
-           "DESCRIBE_ROWS", "LEVEL_COUNTS"]
+           "DESCRIBE_ROWS", "LEVEL_COUNTS", "level_key"]
 
 #: Rows below a keypoint that its description reads: the pattern's reach and the blur radius.
 DESCRIBE_ROWS = brief.REACH + gaussian.RADIUS
 
 _RING_RADIUS = max(max(abs(dx), abs(dy)) for dx, dy in fast.RING)
 
-#: The footer counts kept per level (under ``per_level``) when there is more than one level.
+#: The footer counts also kept per level (:func:`level_key`) when there is more than one level.
 LEVEL_COUNTS = ("keypoints", "strong", "weak", "candidates", "overflow")
 
 
@@ -75,7 +76,7 @@ class Features:
         OpenCV byte and bit order.
     footer : dict
         ``keypoints``, ``strong``, ``weak``, ``candidates``, ``overflow``, ``errors``; with
-        more than one level also ``per_level`` (a list of dicts of :data:`LEVEL_COUNTS`).
+        more than one level also the per-level counts (:func:`level_key`).
     angle : numpy.ndarray of float64 or None
         Degrees in [0, 360): the continuous angle (reference, OpenCV) or the bin's angle.
     """
@@ -198,6 +199,11 @@ def release_rows(config, level, y):
     return need
 
 
+def level_key(level, count):
+    """The footer key of ``count`` (one of :data:`LEVEL_COUNTS`) for ``level``: ``level1_weak``."""
+    return f"level{level}_{count}"
+
+
 def over_levels(image, config, run):
     """Run ``run(level_image, level_config) -> Features`` on every level and merge the records.
 
@@ -217,10 +223,10 @@ def over_levels(image, config, run):
     x = np.concatenate([f.x for f in parts])
     release = np.concatenate([release_rows(config, lv, f.y) for lv, f in enumerate(parts)])
     order = np.lexsort((x, y, level, release))
-    per_level = [{k: int(f.footer[k]) for k in LEVEL_COUNTS} for f in parts]
-    footer = {k: sum(p[k] for p in per_level) for k in LEVEL_COUNTS}
+    footer = {k: sum(int(f.footer[k]) for f in parts) for k in LEVEL_COUNTS}
     footer["errors"] = 0
-    footer["per_level"] = per_level
+    for lv, f in enumerate(parts):
+        footer.update((level_key(lv, k), int(f.footer[k])) for k in LEVEL_COUNTS)
     angle = (None if any(f.angle is None for f in parts)
              else np.concatenate([np.asarray(f.angle) for f in parts])[order])
     return Features(x=x[order], y=y[order],

@@ -89,6 +89,8 @@ def opencv_extract(image, config):
         raise ConfigError(f"backend opencv runs FAST-9 only, not fast_arc={config.fast_arc}")
     if config.score != "opencv":
         raise ConfigError(f"backend opencv computes the 'opencv' score only, not score={config.score!r}")
+    if config.levels != 1:
+        raise ConfigError(f"backend opencv runs one level, not levels={config.levels}")
     orb = cv2.ORB_create(nfeatures=100000, scaleFactor=1.2, nlevels=1,
                          edgeThreshold=config.border, fastThreshold=config.threshold_high,
                          scoreType=cv2.ORB_FAST_SCORE, patchSize=31)
@@ -389,6 +391,8 @@ def _generate(args):
         if config.pixels_per_clock != 1:
             raise UsageError(f"pixels_per_clock={config.pixels_per_clock} is not built yet; "
                              f"the generator supports 1")
+        if config.levels != 1:
+            raise UsageError(f"levels={config.levels} is not built yet; the generator supports 1")
         if args.output.exists() and not args.output.is_dir():
             raise UsageError(f"output {str(args.output)!r} exists and is not a directory")
         start = time.perf_counter()

@@ -502,6 +502,9 @@ def run(args, config, usage_error):
             if config.pixels_per_clock != 1:
                 raise RegressError(f"pixels_per_clock={config.pixels_per_clock} is not built "
                                    f"yet; the generated core takes 1")
+            if config.levels != 1:
+                raise RegressError(f"levels={config.levels} is not built yet; the generated "
+                                   f"core takes 1")
         if args.images:
             names, frames = load_frames(args.images, config, args.frames, note=say)
         else:

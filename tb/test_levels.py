@@ -327,7 +327,9 @@ def test_cells_per_level_are_the_plain_rule(name, levels, capacity):
     config = OrbConfig(width=w, height=h, levels=levels, band_capacity=capacity)
     f = extract(img, config)
     pyr = cv_pyramid(img, config)
-    assert len(f.footer["per_level"]) == levels
+    assert set(f.footer) == set(pipeline.LEVEL_COUNTS) | {"errors"} | {
+        pipeline.level_key(lv, k) for lv in range(levels) for k in pipeline.LEVEL_COUNTS}
+    assert all(type(v) is int for v in f.footer.values())
     overflow_seen = weak_seen = 0
     for lv in range(levels):
         lw, lh = config.level_sizes[lv]
@@ -341,7 +343,7 @@ def test_cells_per_level_are_the_plain_rule(name, levels, capacity):
         got = list(zip(f.x[mine].tolist(), f.y[mine].tolist(), f.score[mine].tolist(),
                        f.strong[mine].tolist()))
         assert got == want, f"level {lv}"
-        counts = f.footer["per_level"][lv]
+        counts = {k: f.footer[f"level{lv}_{k}"] for k in pipeline.LEVEL_COUNTS}
         assert counts == {"keypoints": len(want), "strong": sum(st for *_, st in want),
                           "weak": sum(not st for *_, st in want), "candidates": len(y),
                           "overflow": overflow}, f"level {lv}"
@@ -351,7 +353,7 @@ def test_cells_per_level_are_the_plain_rule(name, levels, capacity):
     if capacity is not None:
         assert overflow_seen > 0, "the small band buffer should overflow"
     for key in pipeline.LEVEL_COUNTS:
-        assert f.footer[key] == sum(c[key] for c in f.footer["per_level"])
+        assert f.footer[key] == sum(f.footer[f"level{lv}_{key}"] for lv in range(levels))
     assert f.footer["errors"] == 0 and f.footer["keypoints"] == len(f)
 
 
@@ -415,7 +417,7 @@ def test_one_level_is_unchanged_and_level_zero_does_not_depend_on_levels():
     zero = many.level == 0
     for field in ("x", "y", "score", "angle_bin", "strong", "descriptors"):
         np.testing.assert_array_equal(getattr(many, field)[zero], getattr(one, field))
-    assert many.footer["per_level"][0] == {k: one.footer[k] for k in pipeline.LEVEL_COUNTS}
+    assert all(many.footer[f"level0_{k}"] == one.footer[k] for k in pipeline.LEVEL_COUNTS)
     assert set(many.level.tolist()) == {0, 1, 2, 3}
     records = many.records()
     assert {r["level"] for r in records} == {0, 1, 2, 3}
@@ -428,3 +430,22 @@ def test_the_core_refuses_levels():
         OrbTop(OrbConfig(levels=4))
     with pytest.raises(ValueError, match="levels=2 is not built"):
         backends._check_config(OrbConfig(levels=2))
+
+
+def test_cli_detect_and_refusals(tmp_path, capsys):
+    import json
+
+    from orbacc.sim import cli
+    size = ["--set", "width=512", "height=512", "levels=4"]
+    out = tmp_path / "d.json"
+    assert cli.main(["detect", "skimage:camera", "--backend", "model", *size, "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    f = extract(photo("camera"), OrbConfig(width=512, height=512, levels=4))
+    assert doc["footer"] == f.footer and doc["config"]["levels"] == 4
+    assert [r["level"] for r in doc["keypoints"]] == f.level.tolist()
+    capsys.readouterr()
+    for argv in (["detect", "skimage:camera", "--backend", "opencv", *size, "--json", str(out)],
+                 ["generate", *size, "-o", str(tmp_path / "gen")]):
+        assert cli.main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "levels" in err and "Traceback" not in err
