@@ -4,6 +4,11 @@
 runs one backend on one frame and writes the keypoints as JSON (the same schema for every
 backend, so two outputs compare with ``diff``) and optionally a picture of them.
 
+``orbacc generate`` writes the IP folder (:mod:`orbacc.sim.ip`), ``orbacc regress`` runs the
+cocotb scoreboard on a configuration and images (:mod:`orbacc.sim.regress`; exit status 1 on
+a mismatch), ``orbacc report`` writes the report of a sweep (:mod:`orbacc.sim.report`); the
+other subcommands are ``cycles``, ``synth``, ``sweep`` and ``eval``.
+
 Backends are looked up in :data:`BACKENDS`; a simulator runner adds itself with
 :func:`register_backend` (or by adding a :class:`Backend` to the dictionary) before
 :func:`main` builds the parser.
@@ -566,7 +571,7 @@ def _one_line(message):
 
 
 def main(argv=None):
-    """Run the CLI; return the exit status (0, or 2 for bad input)."""
+    """Run the CLI; return the exit status (0, 2 for bad input, 1 for a failed regression)."""
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

@@ -580,6 +580,8 @@ def _fix_widths(module):
             a, b = _Operand(tokens[0], widths), _Operand(tokens[2], widths)
         except ValueError:
             continue
+        if a.signed != b.signed and op not in (">>", "<<"):
+            continue                    # Verilog would compare unsigned: not Yosys's forms
         y = widths[lhs]
         if op in ("+", "-", "*", "&", "|", "^"):
             a_text, b_text = a.sized(y), b.sized(y)
@@ -996,6 +998,9 @@ def clean_verilog(text, prefix="orbacc", *, memories="inferred", initial_values=
         _fix_widths(module)
         _case_defaults(module)
         _initial_values(module, initial_values)
+    clash = {m.module for m, _ in found if m.module} & {m.name for m in modules}
+    if clash:
+        raise IpError(f"SRAM modules {sorted(clash)} would have the names of modules of the core")
     mems = tuple(m if initial_values or m.initial == "none" else
                  dataclasses.replace(m, initial="none") for m, _ in found)
     return CleanVerilog(

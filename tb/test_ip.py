@@ -427,3 +427,26 @@ def test_inferred_equals_macro(folders, macro_runs):
     names, frames, (macro, _) = macro_runs
     inferred = _run(folders["inferred"], frames, names, 1)
     assert inferred.beats == macro.beats
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("changes", [{"cell_size": 0}, {"fast_arc": 12, "score": "sad", "gaussian": 10},
+                                     {"blur_before_fast": True, "angle_bins": 8},
+                                     {"angle_bins": 360}],
+                         ids=["cells0", "fast12-sad-q10", "blur-bins8", "bins360"])
+def test_macro_core_of_each_option_equals_model(tmp_path, changes):
+    """The other options of ``tb/test_cocotb_top.py``'s default builds, as prefixed SRAM-model
+    cores without initial values from random power-up: every record and footer of the default
+    frames with random gaps and backpressure (a build each)."""
+    from orbacc.sim import backends, regress
+
+    found, reason = backends.simulator_available("verilator")
+    if not found:
+        pytest.skip(reason)
+    config = OrbConfig(**{**SMALL, **changes})
+    folder = ip.write_ip(config, tmp_path / "ip", name="opt", memories="macro",
+                         initial_values=False)
+    names, frames = regress.default_frames(config)
+    result = regress.regress(frames, sim="verilator", names=names, ip_dir=folder.folder,
+                             valid_duty=0.8, ready_duty=0.5, seed=4)
+    assert [f["ok"] for f in result.frames] == [True] * len(frames)
