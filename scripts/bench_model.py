@@ -2,7 +2,9 @@
 """Time the golden model against cv2.ORB at 1, 4 and 8 pyramid levels on one 640x480 photograph.
 
 Both run in this process on the same frame, one after the other in each round, so that both see
-the same machine load; each figure is the median of --runs rounds after one warm-up. cv2.ORB
+the same machine load; each figure is the median of --runs rounds, each timed run following an
+untimed run of the same function (the model is memory-bound numpy: timed straight after
+another function's run it took about 1.5x as long). cv2.ORB
 has the same levels and scale factor as the model and is asked for as many features as it can
 find (nfeatures=100000, FAST score, threshold_high, edge 31), so it describes every keypoint as
 the model does; the float reference and the 500-feature default of cv2.ORB are shown at one
@@ -26,12 +28,13 @@ from orbacc.sim.images import load_image
 
 
 def _medians_ms(fns, runs):
-    """Median milliseconds of each function, run in turn in each of ``runs`` rounds."""
-    for fn in fns:
-        fn()
+    """Median milliseconds of each function over ``runs`` rounds; in each round every function
+    runs once untimed (so that its own data, not the previous function's, is in the caches)
+    and once timed."""
     times = [[] for _ in fns]
     for _ in range(runs):
         for fn, out in zip(fns, times):
+            fn()
             t = time.perf_counter()
             fn()
             out.append(time.perf_counter() - t)
