@@ -36,6 +36,7 @@ import dataclasses
 import numpy as np
 
 from . import cells, fast, nms, timing, video
+from .config import ConfigError
 from .gaussian import blur
 
 __all__ = ["Duty", "Sequence", "duty", "pattern_from_dict", "pattern_dict", "Timeline",
@@ -283,6 +284,10 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
     -------
     Timeline
     """
+    if config.levels != 1:
+        # The core builds one level; a one-level count for a pyramid would be silently wrong.
+        raise ConfigError(f"the cycle model covers one level (the core builds one), "
+                          f"not levels={config.levels}")
     valid = valid or (lambda c: True)
     ready = ready or (lambda c: True)
     t = pipeline_timing(config)

@@ -132,3 +132,11 @@ def test_component_latencies_are_the_models():
         cordic = Cordic(config)
         assert cordic.latency == timing.cordic(config) == config.cordic_stages + 2
         Fragment.get(cordic, None)      # elaborated, so Amaranth does not warn it unused
+
+
+def test_cycle_model_refuses_a_pyramid():
+    from orbacc.model import ConfigError
+
+    config = OrbConfig(**BASE, levels=2)
+    with pytest.raises(ConfigError, match=r"^the cycle model covers one level .*levels=2$"):
+        cycles.simulate(video.beats_of(FRAMES["flat"]), config)
