@@ -238,10 +238,10 @@ VERILATOR_RANDOM_INIT = ("--x-assign", "unique", "--x-initial", "unique")
 
 def _verilator_build_args(waivers=None, waves=False):
     waivers = waivers if waivers is not None else resources.files("orbacc.sim") / "waivers.vlt"
-    # FST rather than VCD: a compressed waveform, the file cocotb's Verilator main writes when
-    # the build traces in FST (dump.fst).
+    # With waves, cocotb's runner adds --trace: a VCD (dump.vcd). FST would be smaller, but
+    # the wheel's FST writer needs the lz4 headers, which a stock machine lacks.
     return [str(waivers), "--public-depth", "1", *VERILATOR_RANDOM_INIT,
-            *(["--trace-fst", "--trace-structs"] if waves else [])]
+            *(["--trace-structs"] if waves else [])]
 
 
 def _verilator_run_args(seed):
@@ -368,8 +368,8 @@ def run_frames(frames, config, sim="verilator", *, build_dir=None, names=None, t
     waivers : path, optional
         Verilator waiver file of ``sources`` (the project's by default).
     waves : bool
-        Record a waveform (FST on Verilator, in the build folder); a build with waves is
-        another build than one without.
+        Record a waveform in the build folder (VCD on Verilator, FST on Icarus); a build with
+        waves is another build than one without.
     progress : callable, optional
         Called in this process with a dict for each event of the run while it runs: first
         ``{"event": "start"}`` (the build is done), then ``{"event": "frame", "frame",
@@ -433,7 +433,7 @@ def run_frames(frames, config, sim="verilator", *, build_dir=None, names=None, t
         beats = _read_beats(output, len(frames))
     wave_file = None
     if waves:
-        wave_file = build_dir / ("dump.fst" if sim == "verilator" else f"{toplevel}.fst")
+        wave_file = build_dir / ("dump.vcd" if sim == "verilator" else f"{toplevel}.fst")
     return FramesRun(sim=sim, build_dir=build_dir, beats=beats, metrics=run.metrics,
                      generate_seconds=generate_seconds, build_seconds=run.build_seconds,
                      test_seconds=run.test_seconds, waves=wave_file)

@@ -93,12 +93,13 @@ _ESCAPED = re.compile(r"\\(\S+) ")
 _IDENT = re.compile(r"(?<![A-Za-z0-9_$'\\])[A-Za-z_][A-Za-z0-9_$]*")
 _KEEP = frozenset({"posedge", "negedge", "or", "begin", "end", "if", "else", "case", "casez",
                    "endcase", "default", "assign", "always", "initial", "wire", "reg", "input",
-                   "output", "signed", "module", "endmodule", "generator", "Amaranth", "top",
-                   "init", "full_case", "parallel_case"})
+                   "output", "signed", "module", "endmodule"})
+_ATTRIBUTE = re.compile(r"\(\*.*?\*\)")
 
 
 def _idents(text):
-    """Identifiers of a piece of Verilog, keywords excluded."""
+    """Identifiers of a piece of Verilog, keywords, attributes and comments excluded."""
+    text = _ATTRIBUTE.sub(" ", re.sub(r"/\*.*?\*/", " ", text))
     return [t for t in _IDENT.findall(text) if t not in _KEEP]
 
 
@@ -109,7 +110,6 @@ def _legal(name):
         return f"_settle_{trigger.group(1)}"
     private = name.startswith("$")
     out = re.sub(r"[^A-Za-z0-9_]+", "_", name).strip("_")
-    out = re.sub(r"__+", lambda m: m.group(0), out)
     if private or not out or out[0].isdigit():
         out = "_" + out
     if out in verilog.SV_KEYWORDS:
@@ -118,9 +118,6 @@ def _legal(name):
 
 
 # -- modules ----------------------------------------------------------------------------------
-
-_MODULE = re.compile(r"^module (\S+?) ?\((.*?)\);$", re.M | re.S)
-
 
 @dataclasses.dataclass
 class _Item:
@@ -1043,13 +1040,14 @@ STATUS_MEANINGS = {
 #: The reset and power-up policy, as the manifest and the README state it.
 RESET_POLICY = (
     "Hold rst high for at least one rising edge of clk after power-up, and whenever the core "
-    "must start again; it is synchronous and active high. Every control register is reset. "
-    "Datapath registers and memories are not: the core may read memory words it has not "
-    "written yet and discards what it reads there, so its outputs after reset do not depend "
-    "on the power-up contents of any register or memory (verified with random initial values "
-    "on Verilator, two seeds, memories as SRAM models without initial contents). The Verilog "
-    "gives registers their Amaranth initial values in initial statements, and inferred "
-    "memories zero contents, for FPGA power-up only; ASIC flows ignore them.")
+    "must start again; it is synchronous and active high. It resets every register but the "
+    "datapath ones (pixel windows, arithmetic pipelines) and the memories: the core may read "
+    "memory words it has not written yet and discards what it reads there, so its outputs "
+    "after reset do not depend on the power-up contents of any register or memory (verified "
+    "with random initial values on Verilator, two seeds, memories as SRAM models without "
+    "initial contents). The Verilog gives registers their Amaranth initial values in initial "
+    "statements, and inferred memories zero contents, for FPGA power-up only; ASIC flows "
+    "ignore them.")
 THRESHOLD_POLICY = (
     "threshold_high and threshold_low are run-time inputs: the core samples them in the cycle "
     "in which it accepts a start-of-frame beat (tuser) and uses those values for the whole "

@@ -22,7 +22,9 @@ seeds the random initial values of every register and memory (``+verilator+seed`
 
 Builds are cached by content in ``<cache>/ip-<sim>-<hash>`` (:func:`orbacc.sim.backends
 .cache_root`), so a second run, or a run of the same Verilog from a folder, builds nothing; a
-run with ``--waves`` has its own build (FST waveform, in the build folder). Progress goes to
+run with ``--waves`` has its own build (the waveform goes to the build folder: VCD on
+Verilator, FST on Icarus; a VCD of the whole core takes about 20 kB per cycle, 80 MB for a
+64 x 64 frame, so keep the frames few and small). Progress goes to
 stderr: generation, the build and its time (a cold Verilator build of the full core takes a
 few minutes), each frame as its footer arrives.
 
@@ -394,7 +396,7 @@ def regress(frames, config=None, sim="verilator", *, names=None, ip_dir=None, va
         result.metrics = metrics
         result.build_seconds, result.test_seconds = error.run.build_seconds, error.run.test_seconds
         if waves:
-            result.waves = core["build_dir"] / ("dump.fst" if sim == "verilator"
+            result.waves = core["build_dir"] / ("dump.vcd" if sim == "verilator"
                                                 else f"{core['top']}.fst")
         fallback = metrics.get("error") or (str(error).strip().splitlines() or ["failed"])[-1]
         line = _describe(metrics.get("mismatch"), " ".join(str(fallback).split()))
@@ -478,7 +480,8 @@ def add_arguments(parser, duty, seed):
                         help="seed of the gaps and, on Verilator, of the random initial values "
                              "(default 0)")
     parser.add_argument("--waves", action="store_true",
-                        help="record a waveform (FST) and print where it is")
+                        help="record a waveform (VCD on Verilator, FST on Icarus) and print "
+                             "where it is")
     parser.add_argument("--junit", metavar="F", type=Path, default=None,
                         help="write the results as JUnit XML, one test case per frame")
 

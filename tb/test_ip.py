@@ -17,6 +17,7 @@ same beats on the same frames.
 import hashlib
 import json
 import os
+import re
 import shutil
 import subprocess
 import textwrap
@@ -276,7 +277,6 @@ def test_initial_values(folders):
     inferred = "".join(p.read_text() for p in folders["inferred"].verilog)
     macro = "".join(p.read_text() for p in folders["macro"].verilog)
     assert "initial " in inferred and " = 8'h" in inferred
-    import re
     assert not re.search(r"^\s*reg [^;]*=", inferred + macro, re.M)
     assert set(re.findall(r"^\s*initial (\w+)", macro, re.M)) <= \
         set(re.findall(r"\b(_settle_\d+)\b", macro))

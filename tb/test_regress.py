@@ -170,14 +170,18 @@ def test_default_frames_have_the_configured_size():
 
 @pytest.mark.slow
 def test_regress_waves(tmp_path, capsys):
-    """``--waves``: a build with tracing (its own folder); the FST is where it says."""
+    """``--waves``: a build with tracing (its own folder); the VCD is where it says and shows
+    the top's ports."""
     _require("verilator")
     assert main(["regress", "--set", *SMALL, "--sim", "verilator", "--frames", "1",
                  "--waves"]) == 0
     err = _lines(capsys)
     (line,) = [line for line in err if "waveform: " in line]
     path = Path(line.split("waveform: ")[1].split(" (")[0])
-    assert path.name == "dump.fst" and path.stat().st_size > 1000
+    assert path.name == "dump.vcd" and path.stat().st_size > 1000
+    with open(path) as vcd:
+        head = vcd.read(200000)
+    assert "m_axis__tdata" in head and "s_axis__tready" in head
 
 
 @pytest.mark.slow
