@@ -95,10 +95,11 @@ def test_names_are_plain_and_prefixed(folders):
 
 
 @pytest.mark.parametrize("which", list(VERILATORS))
-@pytest.mark.parametrize("key", ["macro", "inferred", "other"])
+@pytest.mark.parametrize("key", ["macro", "inferred"])
 def test_folder_lints_clean(folders, which, key):
     """``verilator --lint-only -Wall`` with the folder's waivers and file list, run in the
-    folder, prints no warning on either Verilator."""
+    folder, prints no warning on either Verilator (the third folder is linted with the
+    first in the next test)."""
     folder = folders[key]
     name = folder.top.removesuffix("_top")
     done = _lint(which, folder.folder, [folder.waivers.name, "-F", folder.filelist.name,
