@@ -8,10 +8,12 @@ copies one keypoint's patch as its columns stream by and then reads the 256 pair
 copy, one pair per cycle. A pool of engines (built elsewhere) takes the keypoints in turn.
 
 Patch memory. The blurred stream delivers a whole column of 37 pixels per cycle, so the memory
-is written a column per cycle: one ``Memory`` of 37-pixel words (296 bits), addressed by column.
-A pair needs two pixels at arbitrary positions in the same cycle, so it has two asynchronous
-read ports (LUT RAM; Yosys maps each read port to its own copy, 296 bits of LUT RAM per port),
-each followed by a 37:1 byte multiplexer on the row. This layout was chosen over
+is written a column per cycle and addressed by column: words of 37 pixels (296 bits), split by
+rows into :data:`BANK_ROWS`-row banks (4 ``Memory`` of 10, 10, 10 and 7 rows). A pair needs two
+pixels at arbitrary positions in the same cycle, so each bank has two asynchronous read ports
+(LUT RAM; Yosys maps each read port to a copy of its own), and the byte of each point's row is
+selected by a 37:1 multiplexer in three registered stages (:data:`ROW_FANIN`: 2:1 in the read
+stage, then 4:1, then 5:1). This layout was chosen over
 
 * block RAM: one column word is 296 bits, so a read port alone takes 5 RAMB36 (512 x 72, 64 of
   whose words would be used) on UltraScale+ or 9 EBR on ECP5, per engine and read port;
@@ -20,6 +22,12 @@ each followed by a 37:1 byte multiplexer on the row. This layout was chosen over
   cycles per keypoint would depend on the bin;
 * one pair in two cycles from one read port: half the storage per engine, but half the rate, so
   twice the engines (and their table ports) for the same keypoint rate.
+
+The banks are for timing: each has its own copies of the write pointer and of the two read
+addresses, so that no register drives all of the LUT RAMs (592 TRELLIS_DPR16X4 on ECP5). The
+ring is written in every cycle (constant write enable), at the write pointer, which moves on
+only with a captured column; a cycle without a column or without a capture writes the slot
+that the next captured column overwrites, which no patch being read holds.
 
 The memory is a ring of :data:`RING` = 64 columns (the depth a LUT RAM has anyway): the next
 keypoint's patch is written behind the current one while its pairs are still being read, and
@@ -44,19 +52,19 @@ cycle      what happens (for a keypoint accepted in cycle 0)
 0 .. 36    capture: the start column and the next 36 valid columns are written to the ring
 37         the patch is complete; its evaluation is set up (table row, quadrant, ring base)
 38 + k     step ``k`` = 0 .. 255: the table word of pair ``k`` is addressed; the pipeline then
-           registers the word (block RAM output register), turns it by the quadrant, adds the
-           ring base, reads the two pixels and reduces the byte multiplexers in two stages,
-           compares, and shifts the bit into the descriptor (:data:`PIPELINE` stages)
-300        ``o_valid`` (:attr:`BriefEngine.latency`)
+           registers the word (the block RAM's output register), turns it by the quadrant,
+           adds the ring base, reads the two columns (cycle 42 + k) and selects the rows in
+           three stages, compares, and shifts the bit into the descriptor (:data:`PIPELINE`)
+301        ``o_valid`` (:attr:`BriefEngine.latency`)
 =========  ===================================================================================
 
-``busy`` is high from the accepting cycle until the evaluation issues step 232, the first step
-after which no read of the current patch comes later than 27 cycles: so a start is taken again
-:attr:`BriefEngine.cycles_per_keypoint` = 270 cycles after the previous one at the earliest,
-the sustained rate of one engine with a column per cycle (Tarsier's engines take about 260). With
-gaps in ``col_valid`` the capture takes as many more cycles as there are gaps; the evaluation
-never waits (the previous one has always ended when a capture completes), so ``o_valid`` comes
-264 cycles after the patch's 37th column and ``busy`` falls 234 cycles after it.
+``busy`` is a register, high from the accepting cycle until the evaluation issues step 232,
+the first step after which no read of the current patch comes later than 27 cycles: so a start
+is taken again :attr:`BriefEngine.cycles_per_keypoint` = 270 cycles after the previous one at
+the earliest, the sustained rate of one engine with a column per cycle. With gaps in
+``col_valid`` the capture takes as many more cycles as there are gaps; the evaluation never
+waits (the previous one has always ended when a capture completes), so ``o_valid`` comes 265
+cycles after the patch's 37th column and ``busy`` falls 234 cycles after it.
 
 A start in a cycle with ``busy`` = 1 or ``col_valid`` = 0 is ignored: the pool that owns the
 engine decides what happens to a keypoint no engine takes (stall or drop and count).
@@ -73,7 +81,7 @@ from orbacc.model import brief as model
 from orbacc.model.config import OrbConfig
 from orbacc.model.pattern import load_pattern
 
-__all__ = ["SIDE", "PAIRS", "RING", "GROUP", "PIPELINE", "BriefEngine"]
+__all__ = ["SIDE", "PAIRS", "RING", "ROW_FANIN", "BANK_ROWS", "PIPELINE", "BriefEngine"]
 
 #: Side of the square patch: columns captured, pixels per column.
 SIDE = 2 * model.REACH + 1
@@ -81,10 +89,14 @@ SIDE = 2 * model.REACH + 1
 PAIRS = len(load_pattern())
 #: Columns of the patch ring (a power of two, so ring addresses wrap for free).
 RING = 64
-#: Rows per group of the first byte-multiplexer stage (the second selects the group).
-GROUP = 4
+#: Fan-in of each stage of the row multiplexer (37:1 in all): rows per lane in the read stage,
+#: bank by bank, then lanes per group, then groups per pixel.
+ROW_FANIN = (2, 4, 8)
+#: Rows of each bank of the patch memory (a multiple of ``ROW_FANIN[0]``); each bank has copies of its own
+#: of the write and read addresses, so that no address register drives all the LUT RAMs.
+BANK_ROWS = 10
 #: Register stages from a step's table address to its bit in the descriptor.
-PIPELINE = ("rom", "rom_out", "turn", "address", "group", "pixel", "bit")
+PIPELINE = ("rom", "rom_out", "turn", "address", "lane", "group", "pixel", "bit")
 #: Stages from the table address to the patch read (the read is combinational in that stage).
 _READ_DELAY = PIPELINE.index("address") + 1
 #: Coordinate bits of a table entry (0 .. SIDE - 1).
@@ -92,7 +104,28 @@ _COORD_BITS = (SIDE - 1).bit_length()
 #: Bits of a table word: u1, v1, u2, v2.
 _WORD_BITS = 4 * _COORD_BITS
 
-assert RING & (RING - 1) == 0 and RING >= SIDE
+#: Rows ``lo .. hi - 1`` of each bank.
+_BANKS = [(lo, min(lo + BANK_ROWS, SIDE)) for lo in range(0, SIDE, BANK_ROWS)]
+
+assert RING & (RING - 1) == 0 and RING >= SIDE and BANK_ROWS % ROW_FANIN[0] == 0
+
+
+def _copy(m, n, reg, value, valid):
+    """Load ``value`` into ``reg`` in every cycle where ``valid`` is 1, as copy ``n`` of it.
+
+    Copies of one register (the same value loaded in the same cycles) would be merged back
+    into one by the synthesis tool, so each copy is a different kind of flip-flop with the
+    same contents whenever ``valid`` is 1 (loaded always, enabled by ``valid``, cleared or set
+    when ``valid`` is 0): four copies that no tool may merge.
+    """
+    kind = n % 4
+    if kind == 0:
+        m.d.sync += reg.eq(value)
+    elif kind == 1:
+        with m.If(valid):
+            m.d.sync += reg.eq(value)
+    else:
+        m.d.sync += reg.eq(Mux(valid, value, 0 if kind == 2 else (1 << len(reg)) - 1))
 
 
 def _turn(u, v, k, sense):
@@ -228,7 +261,7 @@ class BriefEngine(wiring.Component):
     @property
     def latency(self):
         """Cycles from an accepted start to ``o_valid`` when the 36 columns after the start
-        column come in the 36 cycles after it (300); each cycle without a column during the
+        column come in the 36 cycles after it (301); each cycle without a column during the
         capture adds one."""
         return self.LATENCY
 
@@ -292,13 +325,15 @@ class BriefEngine(wiring.Component):
         rows = len(self._rows)
         top = SIDE - 1
 
-        m.submodules.patch = patch = Memory(
-            shape=data.ArrayLayout(unsigned(PIXEL_BITS), SIDE), depth=RING, init=[])
         m.submodules.table = table = Memory(shape=unsigned(_WORD_BITS), depth=len(self._words),
                                             init=self._words)
-        wr = patch.write_port()
-        reads = [patch.read_port(domain="comb") for _ in range(2)]
         rom = table.read_port()
+        patches = []
+        for n, (lo, hi) in enumerate(_BANKS):
+            mem = Memory(shape=data.ArrayLayout(unsigned(PIXEL_BITS), hi - lo), depth=RING,
+                         init=[])
+            m.submodules[f"patch{n}"] = mem
+            patches.append((mem.write_port(), [mem.read_port(domain="comb") for _ in range(2)]))
 
         # -- capture: the start column and the next SIDE - 1 valid columns into the ring -------
         wptr = Signal(range(RING))
@@ -317,16 +352,26 @@ class BriefEngine(wiring.Component):
         ev_quad = Signal(2, reset_less=True)
         ev_bin = Signal(bin_bits, reset_less=True)
 
-        busy = capturing | pending | (active & (step < self._FREE_STEP))
-        take = self.start & self.col_valid & ~busy
-        m.d.comb += [
-            self.busy.eq(busy),
-            wr.addr.eq(wptr),
-            wr.data.eq(self.column),
-            wr.en.eq(self.col_valid & (take | capturing)),
-        ]
-        with m.If(wr.en):
-            m.d.sync += wptr.eq(wptr + 1)            # wraps at RING
+        # busy, as a register: high from a take until the evaluation issues _FREE_STEP (while
+        # capturing, pending or evaluating before that step), so take depends on no logic.
+        take = self.start & self.col_valid & ~self.busy
+        with m.If(take):
+            m.d.sync += self.busy.eq(1)
+        with m.Elif(active & (step == self._FREE_STEP - 1)):
+            m.d.sync += self.busy.eq(0)
+        # The ring is written in every cycle, at the write pointer, which moves on only with a
+        # captured column: a cycle without a column, or without a capture, writes the slot that
+        # the next captured column overwrites, which no patch being read holds (the pointer is
+        # never more than 27 slots past the patch being read, as busy ensures). So the write
+        # enable is a constant: as logic it fanned out to all 592 LUT RAMs on ECP5. One pointer
+        # per bank (counters, each in a loop of its own, are not merged by the tools).
+        column = self.column.as_value()
+        wptrs = [wptr] + [Signal(range(RING), name=f"wptr{n}") for n in range(1, len(_BANKS))]
+        for ptr, (lo, hi), (wr, _) in zip(wptrs, _BANKS, patches):
+            m.d.comb += [wr.addr.eq(ptr), wr.data.eq(column[lo * PIXEL_BITS:hi * PIXEL_BITS]),
+                         wr.en.eq(1)]
+            with m.If(self.col_valid & (take | capturing)):
+                m.d.sync += ptr.eq(ptr + 1)          # wraps at RING
         with m.If(take):
             m.d.sync += [capturing.eq(1), left.eq(SIDE - 1), cap_base.eq(wptr),
                          cap_bin.eq(self.bin)]
@@ -394,34 +439,47 @@ class BriefEngine(wiring.Component):
                     with m.Case(k):
                         m.d.sync += [tu.eq(ou), tv.eq(ov)]
 
-        # address: the ring column of each point; its row goes on to the multiplexers.
-        addrs = [Signal(range(RING), name=f"addr{p + 1}", reset_less=True) for p in range(2)]
-        sub_bits = (GROUP - 1).bit_length()
-        rows_at = [[Signal(_COORD_BITS, name=f"row{p + 1}", reset_less=True),
-                    Signal(_COORD_BITS - sub_bits, name=f"group{p + 1}", reset_less=True)]
-                   for p in range(2)]
+        # address: the ring column of each point, a copy per bank, and its row: the row within
+        # a lane, a copy per bank, and the rest of it, for the later multiplexer stages.
+        sel_bits = [(f - 1).bit_length() for f in ROW_FANIN]
+        assert sum(sel_bits) == _COORD_BITS
+        lane_rows = ROW_FANIN[0]
+        valid = tags["turn"][0]
+        pixels = []
         for p in range(2):
-            m.d.sync += [addrs[p].eq(ev_base + turned[2 * p]), rows_at[p][0].eq(turned[2 * p + 1])]
-            m.d.comb += reads[p].addr.eq(addrs[p])
-
-        # group: the read column, reduced to one byte per group of GROUP rows.
-        groups = (SIDE + GROUP - 1) // GROUP
-        pixels = [Signal(PIXEL_BITS, name=f"pixel{p + 1}", reset_less=True) for p in range(2)]
-        for p in range(2):
-            col = reads[p].data
+            u, v = turned[2 * p], turned[2 * p + 1]
+            column_at = ev_base + u                  # wraps at RING
+            rest = Signal(_COORD_BITS - sel_bits[0], name=f"row{p + 1}_address", reset_less=True)
+            m.d.sync += rest.eq(v[sel_bits[0]:])
+            # lane: the read, bank by bank, reduced to one byte per lane of lane_rows rows.
             lanes = [Signal(PIXEL_BITS, name=f"lane{p + 1}_{g}", reset_less=True)
-                     for g in range(groups)]
-            r = rows_at[p][0]
-            for g, lane in enumerate(lanes):
-                members = [col[i] for i in range(g * GROUP, min((g + 1) * GROUP, SIDE))]
-                if len(members) == 1:
-                    m.d.sync += lane.eq(members[0])
-                else:
-                    m.d.sync += lane.eq(Array(members)[r[:sub_bits]])
-            m.d.sync += rows_at[p][1].eq(r[sub_bits:])
-            # pixel: the group (the array padded to a power of two, no case left out).
-            padded = lanes + [lanes[-1]] * ((1 << len(rows_at[p][1])) - groups)
-            m.d.sync += pixels[p].eq(Array(padded)[rows_at[p][1]])
+                     for g in range((SIDE + lane_rows - 1) // lane_rows)]
+            for n, ((lo, hi), (_, reads)) in enumerate(zip(_BANKS, patches)):
+                addr = Signal(range(RING), name=f"addr{p + 1}_{n}", reset_less=True)
+                sel = Signal(sel_bits[0], name=f"sel{p + 1}_{n}", reset_less=True)
+                _copy(m, n, addr, column_at, valid)
+                _copy(m, n, sel, v[:sel_bits[0]], valid)
+                m.d.comb += reads[p].addr.eq(addr)
+                for g in range(lo // lane_rows, (hi + lane_rows - 1) // lane_rows):
+                    members = [reads[p].data[r - lo]
+                               for r in range(g * lane_rows, min((g + 1) * lane_rows, hi))]
+                    pick = members[0] if len(members) == 1 else Array(members)[sel]
+                    m.d.sync += lanes[g].eq(pick)
+            # group, pixel: each stage selects one of ROW_FANIN[k] bytes with the next bits
+            # of the row (arrays padded to a power of two: no case is left out).
+            items = lanes
+            for stage, fanin, bits in zip(("group", "pixel"), ROW_FANIN[1:], sel_bits[1:]):
+                delayed = Signal(len(rest), name=f"row{p + 1}_{stage}", reset_less=True)
+                m.d.sync += delayed.eq(rest)
+                picked = [Signal(PIXEL_BITS, name=f"{stage}{p + 1}_{j}", reset_less=True)
+                          for j in range((len(items) + fanin - 1) // fanin)]
+                for j, out in enumerate(picked):
+                    members = items[j * fanin:(j + 1) * fanin]
+                    members += [members[-1]] * ((1 << bits) - len(members))
+                    m.d.sync += out.eq(Array(members)[delayed[:bits]])
+                items, rest = picked, delayed[bits:]
+            assert len(items) == 1 and len(rest) == 0
+            pixels.append(items[0])
 
         # bit: compare and shift in at the top, so pair 0 ends at bit 0.
         valid, last = tags["pixel"]

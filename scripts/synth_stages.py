@@ -19,6 +19,7 @@ from tqdm import tqdm
 from orbacc.hw.brief import Brief
 from orbacc.hw.cells import Cells
 from orbacc.hw.cordic import Cordic
+from orbacc.hw.engine import BriefEngine
 from orbacc.hw.fast import Fast
 from orbacc.hw.gaussian import Gaussian
 from orbacc.hw.linebuffer import LineBuffer
@@ -37,6 +38,7 @@ STAGES = {
     "moments": Moments,
     "cordic": Cordic,
     "brief": Brief,
+    "engine": BriefEngine,
     "cells": Cells,
 }
 

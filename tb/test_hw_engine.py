@@ -140,7 +140,7 @@ def _check(bins, band, wanted, rng, **kwargs):
     for (t0, c, b), (t, got, o_bin), row in zip(starts, outputs, want):
         assert o_bin == b
         assert got == row.tobytes(), f"start column {c} (centre x={c + R}) bin {b}"
-        # The schedule: o_valid 264 cycles after the 37th column, 300 after the start when
+        # The schedule: o_valid 265 cycles after the 37th column, 301 after the start when
         # the columns came in consecutive cycles.
         last = col_cycles[index[t0] + SIDE - 1]
         assert t == last + dut.latency - (SIDE - 1)
@@ -257,7 +257,7 @@ def test_signature():
     assert len(dut.bin) == len(dut.o_bin) == 9
     assert len(dut.descriptor) == PAIRS == 256
     assert len(dut.column.as_value()) == 8 * SIDE
-    assert (dut.latency, dut.cycles_per_keypoint) == (300, 270)
+    assert (dut.latency, dut.cycles_per_keypoint) == (301, 270)
     dut._MustUse__silence = True
 
 
@@ -267,7 +267,7 @@ def test_signature():
 #: Yosys's memory cells do not read.
 _WAIVERS = hwsim.LINT_WAIVERS + """lint_off -rule WIDTHEXPAND
 """ + "".join(f"""lint_off -rule UNUSEDSIGNAL -file "*" -match "*: '{name}'"
-""" for name in ("addr1", "addr2", "wptr", "wr__data", "rom__addr"))
+""" for name in ("addr1", "addr2", "wptr", "wr__*", "rom__addr"))
 
 
 @pytest.mark.parametrize("bins", [8, 360])
