@@ -73,15 +73,12 @@ class OrbTop(wiring.Component):
     """
 
     def __init__(self, config):
-        if not isinstance(config, OrbConfig):
-            raise TypeError(f"Configuration must be an OrbConfig, not {config!r}")
-        config.require_exact("the generator")
-        if config.pixels_per_clock != 1:
-            raise ValueError(f"pixels_per_clock must be 1 (2, 4 and 8 are not built yet), "
-                             f"not {config.pixels_per_clock}")
-        if config.levels != 1:
-            raise ValueError(f"levels must be 1 (the pyramid is not built in hardware yet), "
-                             f"not {config.levels}")
+        try:
+            self._check(config)
+        except (TypeError, ValueError):
+            # A rejected component was never meant to be used: silence Amaranth's unused warning.
+            self._MustUse__silence = True
+            raise
         self._config = config
         self._timing = timing(config)
         super().__init__({
@@ -91,6 +88,18 @@ class OrbTop(wiring.Component):
             "threshold_low":  In(8, init=config.threshold_low),
             "status":         Out(status_layout(config)),
         })
+
+    @staticmethod
+    def _check(config):
+        if not isinstance(config, OrbConfig):
+            raise TypeError(f"Configuration must be an OrbConfig, not {config!r}")
+        config.require_exact("the generator")
+        if config.pixels_per_clock != 1:
+            raise ValueError(f"pixels_per_clock must be 1 (2, 4 and 8 are not built yet), "
+                             f"not {config.pixels_per_clock}")
+        if config.levels != 1:
+            raise ValueError(f"levels must be 1 (the pyramid is not built in hardware yet), "
+                             f"not {config.levels}")
 
     @property
     def config(self):
