@@ -42,7 +42,9 @@ address ``row * 256 + k``. Quarter-turn folding, checked exactly at generation t
 is not such a turn keeps its own row (quadrant 0). So B = 8 stores 2 rows, B = 32 stores 8,
 and B = 360, whose table breaks the symmetry in 5 bins (84 points that round differently in
 float32: 120, 150, 210, 300, 330), stores 90 + 5 = 95 rows instead of 360. Tables whose B is
-not a multiple of 4, or that fold no better than unfolded, are stored whole.
+not a multiple of 4, or that fold no better than unfolded, are stored whole. A table of more
+than :data:`TABLE_BLOCK` words is split into blocks of that many, read in parallel and registered
+before the block of the address is selected (B = 360: 6 blocks).
 
 Schedule, in cycles (a column entering in every cycle of the capture):
 
@@ -52,19 +54,20 @@ cycle      what happens (for a keypoint accepted in cycle 0)
 0 .. 36    capture: the start column and the next 36 valid columns are written to the ring
 37         the patch is complete; its evaluation is set up (table row, quadrant, ring base)
 38 + k     step ``k`` = 0 .. 255: the table word of pair ``k`` is addressed; the pipeline then
-           registers the word (the block RAM's output register), turns it by the quadrant,
-           adds the ring base, reads the two columns (cycle 42 + k) and selects the rows in
+           registers the words (the block RAMs' output registers) and picks the block's,
+           turns it by the quadrant,
+           adds the ring base, reads the two columns (cycle 43 + k) and selects the rows in
            three stages, compares, and shifts the bit into the descriptor (:data:`PIPELINE`)
-301        ``o_valid`` (:attr:`BriefEngine.latency`)
+302        ``o_valid`` (:attr:`BriefEngine.latency`)
 =========  ===================================================================================
 
-``busy`` is a register, high from the accepting cycle until the evaluation issues step 232,
+``busy`` is a register, high from the accepting cycle until the evaluation issues step 233,
 the first step after which no read of the current patch comes later than 27 cycles: so a start
-is taken again :attr:`BriefEngine.cycles_per_keypoint` = 270 cycles after the previous one at
+is taken again :attr:`BriefEngine.cycles_per_keypoint` = 271 cycles after the previous one at
 the earliest, the sustained rate of one engine with a column per cycle. With gaps in
 ``col_valid`` the capture takes as many more cycles as there are gaps; the evaluation never
-waits (the previous one has always ended when a capture completes), so ``o_valid`` comes 265
-cycles after the patch's 37th column and ``busy`` falls 234 cycles after it.
+waits (the previous one has always ended when a capture completes), so ``o_valid`` comes 266
+cycles after the patch's 37th column and ``busy`` falls 235 cycles after it.
 
 A start in a cycle with ``busy`` = 1 or ``col_valid`` = 0 is ignored: the pool that owns the
 engine decides what happens to a keypoint no engine takes (stall or drop and count).
@@ -81,7 +84,8 @@ from orbacc.model import brief as model
 from orbacc.model.config import OrbConfig
 from orbacc.model.pattern import load_pattern
 
-__all__ = ["SIDE", "PAIRS", "RING", "ROW_FANIN", "BANK_ROWS", "PIPELINE", "BriefEngine"]
+__all__ = ["SIDE", "PAIRS", "RING", "ROW_FANIN", "BANK_ROWS", "TABLE_BLOCK", "PIPELINE",
+           "BriefEngine"]
 
 #: Side of the square patch: columns captured, pixels per column.
 SIDE = 2 * model.REACH + 1
@@ -95,8 +99,13 @@ ROW_FANIN = (2, 4, 8)
 #: Rows of each bank of the patch memory (a multiple of ``ROW_FANIN[0]``); each bank has copies of its own
 #: of the write and read addresses, so that no address register drives all the LUT RAMs.
 BANK_ROWS = 10
+#: Words of each block of the rotation table (a power of two). A larger table is split into
+#: blocks whose outputs are registered before one is selected, so that no multiplexer follows
+#: a block RAM output in the same cycle (at 360 bins, 24,320 words: the depth cascade of its
+#: EBRs limited ECP5 to 92 MHz).
+TABLE_BLOCK = 4096
 #: Register stages from a step's table address to its bit in the descriptor.
-PIPELINE = ("rom", "rom_out", "turn", "address", "lane", "group", "pixel", "bit")
+PIPELINE = ("rom", "rom_out", "rom_mux", "turn", "address", "lane", "group", "pixel", "bit")
 #: Stages from the table address to the patch read (the read is combinational in that stage).
 _READ_DELAY = PIPELINE.index("address") + 1
 #: Coordinate bits of a table entry (0 .. SIDE - 1).
@@ -261,14 +270,14 @@ class BriefEngine(wiring.Component):
     @property
     def latency(self):
         """Cycles from an accepted start to ``o_valid`` when the 36 columns after the start
-        column come in the 36 cycles after it (301); each cycle without a column during the
+        column come in the 36 cycles after it (302); each cycle without a column during the
         capture adds one."""
         return self.LATENCY
 
     @property
     def cycles_per_keypoint(self):
         """Sustained rate: cycles from an accepted start to the first cycle in which ``busy``
-        is low again, with a column every cycle (270). The next start may come then, while
+        is low again, with a column every cycle (271). The next start may come then, while
         the previous keypoint is still being evaluated; cycles without a column during the
         capture add to it one for one."""
         return self.CYCLES_PER_KEYPOINT
@@ -325,9 +334,12 @@ class BriefEngine(wiring.Component):
         rows = len(self._rows)
         top = SIDE - 1
 
-        m.submodules.table = table = Memory(shape=unsigned(_WORD_BITS), depth=len(self._words),
-                                            init=self._words)
-        rom = table.read_port()
+        roms = []
+        for n, lo in enumerate(range(0, len(self._words), TABLE_BLOCK)):
+            words = self._words[lo:lo + TABLE_BLOCK]
+            m.submodules[f"table{n}"] = mem = Memory(shape=unsigned(_WORD_BITS),
+                                                     depth=len(words), init=words)
+            roms.append(mem.read_port())
         patches = []
         for n, (lo, hi) in enumerate(_BANKS):
             mem = Memory(shape=data.ArrayLayout(unsigned(PIXEL_BITS), hi - lo), depth=RING,
@@ -407,7 +419,10 @@ class BriefEngine(wiring.Component):
             m.d.sync += step.eq(step + 1)
             with m.If(step == PAIRS - 1):
                 m.d.sync += active.eq(0)
-        m.d.comb += rom.addr.eq(Cat(step, ev_row))   # row * 256 + k
+        address = Cat(step, ev_row)                  # row * 256 + k
+        block_bits = (TABLE_BLOCK - 1).bit_length()
+        for rom in roms:
+            m.d.comb += rom.addr.eq(address[:block_bits])
 
         # Tags per stage (valid, last step), as far as the comparison needs them.
         tags = {}
@@ -417,9 +432,20 @@ class BriefEngine(wiring.Component):
             m.d.sync += [tags[name][0].eq(prev[0]), tags[name][1].eq(prev[1])]
             prev = tags[name]
 
-        # rom_out: the block RAM's output register.
+        # rom_out: the block RAMs' output registers; rom_mux: the block of the address.
+        outs = [Signal(_WORD_BITS, name=f"table{n}_out", reset_less=True)
+                for n in range(len(roms))]
+        m.d.sync += [out.eq(rom.data) for out, rom in zip(outs, roms)]
         word = Signal(_WORD_BITS, reset_less=True)
-        m.d.sync += word.eq(rom.data)
+        if len(roms) == 1:
+            m.d.sync += word.eq(outs[0])
+        else:
+            block = address[block_bits:]
+            delayed = [Signal(len(block), name=f"block_{stage}", reset_less=True)
+                       for stage in ("rom", "rom_out")]
+            m.d.sync += [delayed[0].eq(block), delayed[1].eq(delayed[0])]
+            padded = outs + [outs[-1]] * ((1 << len(block)) - len(outs))
+            m.d.sync += word.eq(Array(padded)[delayed[1]])
         coords = [word[i * _COORD_BITS:(i + 1) * _COORD_BITS] for i in range(4)]
 
         # turn: by the keypoint's quadrant, with swaps and top - c negations (_turn).

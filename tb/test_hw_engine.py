@@ -140,7 +140,7 @@ def _check(bins, band, wanted, rng, **kwargs):
     for (t0, c, b), (t, got, o_bin), row in zip(starts, outputs, want):
         assert o_bin == b
         assert got == row.tobytes(), f"start column {c} (centre x={c + R}) bin {b}"
-        # The schedule: o_valid 265 cycles after the 37th column, 301 after the start when
+        # The schedule: o_valid 266 cycles after the 37th column, 302 after the start when
         # the columns came in consecutive cycles.
         last = col_cycles[index[t0] + SIDE - 1]
         assert t == last + dut.latency - (SIDE - 1)
@@ -161,8 +161,8 @@ def test_photograph_back_to_back(photos, bins):
     wanted = _bins(bins, rng, 10)
     band = _bands(photos, 300 * len(wanted), rng)
     dut, starts = _check(bins, band, wanted, rng)
-    assert dut.cycles_per_keypoint == 270
-    assert np.diff([t for t, _, _ in starts]).tolist() == [270] * (len(starts) - 1)
+    assert dut.cycles_per_keypoint == 271
+    assert np.diff([t for t, _, _ in starts]).tolist() == [271] * (len(starts) - 1)
 
 
 @pytest.mark.parametrize("bins", [8, 32])
@@ -257,7 +257,7 @@ def test_signature():
     assert len(dut.bin) == len(dut.o_bin) == 9
     assert len(dut.descriptor) == PAIRS == 256
     assert len(dut.column.as_value()) == 8 * SIDE
-    assert (dut.latency, dut.cycles_per_keypoint) == (301, 270)
+    assert (dut.latency, dut.cycles_per_keypoint) == (302, 271)
     dut._MustUse__silence = True
 
 
