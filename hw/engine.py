@@ -54,10 +54,10 @@ cycle      what happens (for a keypoint accepted in cycle 0)
 0 .. 36    capture: the start column and the next 36 valid columns are written to the ring
 37         the patch is complete; its evaluation is set up (table row, quadrant, ring base)
 38 + k     step ``k`` = 0 .. 255: the table word of pair ``k`` is addressed; the pipeline then
-           registers the words (the block RAMs' output registers) and picks the block's,
-           turns it by the quadrant,
-           adds the ring base, reads the two columns (cycle 43 + k) and selects the rows in
-           three stages, compares, and shifts the bit into the descriptor (:data:`PIPELINE`)
+           registers the words (the block RAMs' output registers), picks the block's, turns
+           it by the quadrant, adds the ring base, reads the two columns (cycle 43 + k),
+           selects the rows in three stages, compares, and shifts the bit into the
+           descriptor (:data:`PIPELINE`)
 302        ``o_valid`` (:attr:`BriefEngine.latency`)
 =========  ===================================================================================
 
@@ -96,13 +96,14 @@ RING = 64
 #: Fan-in of each stage of the row multiplexer (37:1 in all): rows per lane in the read stage,
 #: bank by bank, then lanes per group, then groups per pixel.
 ROW_FANIN = (2, 4, 8)
-#: Rows of each bank of the patch memory (a multiple of ``ROW_FANIN[0]``); each bank has copies of its own
-#: of the write and read addresses, so that no address register drives all the LUT RAMs.
+#: Rows of each bank of the patch memory (a multiple of ``ROW_FANIN[0]``); each bank has its
+#: own copies of the write and read addresses, so that no address register drives all the LUT
+#: RAMs.
 BANK_ROWS = 10
 #: Words of each block of the rotation table (a power of two). A larger table is split into
 #: blocks whose outputs are registered before one is selected, so that no multiplexer follows
-#: a block RAM output in the same cycle (at 360 bins, 24,320 words: the depth cascade of its
-#: EBRs limited ECP5 to 92 MHz).
+#: a block RAM output in the same cycle (at 360 bins, 24,320 words, the multiplexer of the
+#: EBRs' depth cascade was the critical path on ECP5; ``docs/synthesis.md``).
 TABLE_BLOCK = 4096
 #: Register stages from a step's table address to its bit in the descriptor.
 PIPELINE = ("rom", "rom_out", "rom_mux", "turn", "address", "lane", "group", "pixel", "bit")
@@ -212,7 +213,7 @@ class BriefEngine(wiring.Component):
     bin : In(unsigned(config.bin_bits))
         Its angle bin, 0 .. B - 1; ``B .. 2**bin_bits - 1`` describe as bin 0.
     busy : Out(1)
-        A start would be ignored. A function of registers only (no path from the inputs).
+        A start would be ignored. A register (no path from the inputs).
     o_valid : Out(1)
         One-cycle pulse: ``descriptor`` and ``o_bin`` hold a keypoint's result in this cycle.
     descriptor : Out(unsigned(256))
@@ -224,8 +225,8 @@ class BriefEngine(wiring.Component):
 
     #: Cycles from a start to ``o_valid`` with a column in every cycle of the capture.
     LATENCY = SIDE + 1 + PAIRS - 1 + len(PIPELINE)
-    #: Last step after which a read of the current patch can come later than the next capture
-    #: may overwrite it: the next start waits for the evaluation to issue this step.
+    #: First step from which no read of the current patch comes later than a capture started
+    #: in the same cycle may overwrite it (its 28th column, 27 cycles on): busy falls there.
     _FREE_STEP = PAIRS - 1 + _READ_DELAY - (RING - SIDE)
     #: Cycles from a start to the next start at the earliest, with a column every cycle.
     CYCLES_PER_KEYPOINT = SIDE + 1 + _FREE_STEP
