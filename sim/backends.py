@@ -57,10 +57,11 @@ from pathlib import Path
 
 import numpy as np
 
-from orbacc.model import ConfigError, Features, OrbConfig
+from orbacc.model import Features
 from orbacc.model import cordic, records, video
 
 from . import runner
+from .build import check_buildable as _check_config
 from .verilog import write_if_changed
 
 __all__ = ["SIMULATORS", "CACHE_ENV", "TOPLEVEL", "TEST_MODULE", "VERILATOR_OPT_FAST",
@@ -113,17 +114,6 @@ def simulator_available(sim):
             return False, str(error)
         return True, ""
     return False, f"simulator must be one of {', '.join(SIMULATORS)}, not {sim!r}"
-
-
-def _check_config(config):
-    if not isinstance(config, OrbConfig):
-        raise TypeError(f"Configuration must be an OrbConfig, not {config!r}")
-    config.require_exact("the generated core")
-    if config.pixels_per_clock != 1:
-        raise ConfigError(f"pixels_per_clock={config.pixels_per_clock} is not built yet; "
-                          f"the generated core takes 1")
-    if config.levels != 1:
-        raise ConfigError(f"levels={config.levels} is not built yet; the generated core takes 1")
 
 
 def _design_stamp(config):

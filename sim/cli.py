@@ -36,6 +36,7 @@ from orbacc.model import ConfigError, Features, OrbConfig
 from orbacc.model import extract as model_extract
 from orbacc.model import reference
 
+from .build import check_buildable
 from .images import SKIMAGE_NAMES, ImageError, load_image
 
 __all__ = ["main", "build_parser", "Backend", "BACKENDS", "register_backend", "UsageError",
@@ -392,12 +393,7 @@ def _generate(args):
 
     config = _load_config(args)
     try:
-        config.require_exact("the generator")
-        if config.pixels_per_clock != 1:
-            raise UsageError(f"pixels_per_clock={config.pixels_per_clock} is not built yet; "
-                             f"the generator supports 1")
-        if config.levels != 1:
-            raise UsageError(f"levels={config.levels} is not built yet; the generator supports 1")
+        check_buildable(config, "the generator")
         if args.output.exists() and not args.output.is_dir():
             raise UsageError(f"output {str(args.output)!r} exists and is not a directory")
         start = time.perf_counter()

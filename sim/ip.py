@@ -57,6 +57,7 @@ import json
 import re
 
 from . import verilog
+from .build import check_buildable
 
 __all__ = ["MEMORY_STYLES", "IpError", "Memory", "CleanVerilog", "clean_verilog", "check_name",
            "IpFolder", "write_ip", "RESET_POLICY", "THRESHOLD_POLICY", "KEYPOINT_MEANINGS",
@@ -1343,6 +1344,7 @@ def write_ip(config, out_dir, *, name="orbacc", memories="inferred", initial_val
     from . import generator
 
     _check_tables()
+    check_buildable(config, "the generator")
     check_name(name)
     if memories not in MEMORY_STYLES:
         raise IpError(f"memories must be one of {', '.join(MEMORY_STYLES)}, not {memories!r}")

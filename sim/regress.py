@@ -44,7 +44,9 @@ from pathlib import Path
 
 import numpy as np
 
-from orbacc.model import OrbConfig
+from orbacc.model import ConfigError, OrbConfig
+
+from .build import check_buildable
 
 __all__ = ["RegressError", "Mismatch", "RegressResult", "default_frames", "load_frames",
            "prepare_ip", "regress", "write_junit", "add_arguments", "run", "DEFAULT_IMAGES"]
@@ -501,13 +503,7 @@ def run(args, config, usage_error):
         if args.ip is not None:
             config = prepare_ip(None, args.sim, ip_dir=args.ip)["config"]
         else:
-            config.require_exact("the generated core")
-            if config.pixels_per_clock != 1:
-                raise RegressError(f"pixels_per_clock={config.pixels_per_clock} is not built "
-                                   f"yet; the generated core takes 1")
-            if config.levels != 1:
-                raise RegressError(f"levels={config.levels} is not built yet; the generated "
-                                   f"core takes 1")
+            check_buildable(config)
         if args.images:
             names, frames = load_frames(args.images, config, args.frames, note=say)
         else:
@@ -515,7 +511,7 @@ def run(args, config, usage_error):
         result = regress(frames, None if args.ip else config, args.sim, names=names,
                          ip_dir=args.ip, valid_duty=args.valid_duty, ready_duty=args.ready_duty,
                          seed=args.seed, waves=args.waves, progress=say)
-    except RegressError as e:
+    except (RegressError, ConfigError) as e:
         raise usage_error(str(e)) from None
     except Mismatch as e:
         result = e.result

@@ -95,7 +95,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from .backends import TOPLEVEL, _check_config, _design_stamp, cache_root
+from .backends import TOPLEVEL, _design_stamp, cache_root
+from .build import check_buildable
 from .verilog import write_if_changed
 
 __all__ = ["TARGETS", "DEVICES", "ECP5_FREQ_MHZ", "SEED", "CACHE_VERSION", "SynthError",
@@ -795,12 +796,12 @@ def synthesize(config, target, *, cache_dir=None, force=False, log=None, timeout
         If ``target`` is not one of :data:`TARGETS`.
     TypeError, orbacc.model.ConfigError
         If ``config`` is not an OrbConfig, or not one the generated core is built for (the
-        checks of :mod:`orbacc.sim.backends`).
+        check of :func:`orbacc.sim.build.check_buildable`).
     SynthError
         If a tool is missing, fails or times out.
     """
     _check_target(target)
-    _check_config(config)
+    check_buildable(config)
 
     def text():
         from .generator import verilog_text            # Amaranth: imported only when needed
@@ -821,7 +822,7 @@ def cached_result(config, target, *, cache_dir=None, pnr=True):
     """The cached result of :func:`synthesize` for ``config`` and ``target``, or None; runs
     nothing (a report uses it to quote figures without starting tens of minutes of tools)."""
     _check_target(target)
-    _check_config(config)
+    check_buildable(config)
     pnr = bool(pnr) and target == "ecp5"
     key = _key(target, _core_design(config), TOPLEVEL, pnr)
     return _load(_cache_path(cache_dir, target, key), key)
