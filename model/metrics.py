@@ -22,17 +22,19 @@ Each function's docstring states its exact definition. Conventions shared by all
 import dataclasses
 import math
 import numbers
+from types import SimpleNamespace
 
 import cv2
 import numpy as np
 
-from . import brief, cordic, gaussian, moments, pipeline
+from . import brief, cordic, gaussian, moments, pipeline, resize
 from . import reference as _reference
 from .pipeline import check_image
 
 __all__ = ["rotate", "hamming", "strongest", "rotation_error", "describe_at",
            "descriptor_rotation_error", "descriptor_comparison",
-           "descriptor_distance", "default_homographies", "repeatability", "reference_agreement"]
+           "descriptor_distance", "default_homographies", "repeatability", "reference_agreement",
+           "level0", "scale", "scale_homography", "scale_protocol", "DEFAULT_SCALES"]
 
 #: Size and level given to every ``cv2.KeyPoint`` handed to ``cv2.ORB.compute`` (its patchSize;
 #: measured: ``compute`` reads neither the size nor the response, only the octave).
@@ -114,6 +116,36 @@ def _nearest(u, v, x, y, chunk=1 << 20):
         d2 = (u[s:s + rows, None] - x[None]) ** 2 + (v[s:s + rows, None] - y[None]) ** 2
         out[s:s + rows] = np.sqrt(d2.min(axis=1))
     return out
+
+
+def level0(features, config):
+    """Positions of keypoints at level-0 scale, as ``cv2.ORB`` gives its keypoints' ``pt``.
+
+    Definition: a record of level ``l`` at level coordinates (x, y) is at
+    ``(x * S_l, y * S_l)`` with ``S_l = config.level_scales[l]`` (``float32(scale_factor) ** l``
+    rounded to float32), the product taken in float32 as ``cv2.ORB`` and
+    :func:`orbacc.model.orb.keypoints_from_features` do. Features without a ``level`` attribute,
+    or a configuration of one level, are taken as they are (level 0).
+
+    Parameters
+    ----------
+    features : Features or any object with array attributes ``x``, ``y`` (and ``level``)
+    config : OrbConfig
+
+    Returns
+    -------
+    (numpy.ndarray, numpy.ndarray)
+        x and y in float64, one entry per keypoint.
+    """
+    x = np.asarray(features.x, np.float64)
+    y = np.asarray(features.y, np.float64)
+    level = getattr(features, "level", None)
+    if level is None or getattr(config, "levels", 1) == 1 or len(x) == 0:
+        return x, y
+    level = np.asarray(level, np.intp)
+    scales = np.asarray(config.level_scales, np.float32)[level]
+    return ((np.asarray(features.x, np.float32) * scales).astype(np.float64),
+            (np.asarray(features.y, np.float32) * scales).astype(np.float64))
 
 
 def rotate(image, theta):
@@ -258,6 +290,10 @@ def rotation_error(image, config, theta, *, keypoints=500, tolerance=3.0, extrac
     6. ``total`` = selected original keypoints (each makes one match; if the rotated image has
        no keypoint, none is correct), ``error = 1 - correct / total`` (``nan`` if total is 0).
 
+    With several pyramid levels every position above is the keypoint's level-0 position
+    (:func:`level0`: level coordinates times the level's scale), so keypoints of all levels
+    take part, are selected together by score and are matched across levels.
+
     Parameters
     ----------
     image : numpy.ndarray of uint8, shape (config.height, config.width)
@@ -295,9 +331,11 @@ def rotation_error(image, config, theta, *, keypoints=500, tolerance=3.0, extrac
     fwd = np.vstack([a, [0.0, 0.0, 1.0]])
     back = np.linalg.inv(fwd)
 
-    u, v, _ = _project(fwd, fa.x, fa.y)
+    ax, ay = level0(fa, config)
+    bx, by = level0(fb, config)
+    u, v, _ = _project(fwd, ax, ay)
     keep_a = _inside(u, v, w, h, border)
-    ub, vb, _ = _project(back, fb.x, fb.y)
+    ub, vb, _ = _project(back, bx, by)
     keep_b = _inside(ub, vb, w, h, border)
     ia = strongest(fa, n, among=keep_a)
     ib = np.sort(strongest(fb, n, among=keep_b))
@@ -315,11 +353,10 @@ def rotation_error(image, config, theta, *, keypoints=500, tolerance=3.0, extrac
     d = hamming(np.asarray(fa.descriptors)[ia], np.asarray(fb.descriptors)[ib])
     j = np.argmin(d, axis=1)                    # first minimum: lowest index
     best = d[np.arange(total), j]
-    mx = np.asarray(fb.x, np.float64)[ib][j]
-    my = np.asarray(fb.y, np.float64)[ib][j]
+    mx, my = bx[ib][j], by[ib][j]
     correct = np.hypot(mx - u[ia], my - v[ia]) <= tol
     c = int(correct.sum())
-    near = _nearest(u[ia], v[ia], np.asarray(fb.x)[ib], np.asarray(fb.y)[ib]) <= tol
+    near = _nearest(u[ia], v[ia], bx[ib], by[ib]) <= tol
     result.update(correct=c, error=1.0 - c / total, mean_distance=float(best.mean()),
                   repeated=int(near.sum()),
                   max_correct_distance=int(best[correct].max()) if c else 0)
@@ -370,6 +407,12 @@ def descriptor_rotation_error(image, config, theta, *, keypoints=500, extract=No
        index); correct when it is its own ``q`` (equivalently, for distinct ``q``, within
        0.5 px of ``round(A p)``). ``error = 1 - correct / total`` (``nan`` if total is 0).
 
+    With several pyramid levels a keypoint of level l is carried at level-0 scale
+    (:func:`level0`) and back to level coordinates: ``q = round(A p0 / S_l)``, kept when it is
+    inside level l's frame (``config.level_sizes[l]``) at the border, and described on level l
+    of the rotated image's pyramid (:func:`orbacc.model.resize.pyramid`) with that level's
+    configuration; a match is correct when it is the same level and the same ``q``.
+
     Returns
     -------
     dict
@@ -383,9 +426,21 @@ def descriptor_rotation_error(image, config, theta, *, keypoints=500, extract=No
     rotated, a = rotate(img, theta)
     fa = extract(img, config)
     fwd = np.vstack([a, [0.0, 0.0, 1.0]])
-    u, v, _ = _project(fwd, fa.x, fa.y)
-    qx, qy = np.rint(u), np.rint(v)
-    keep = _inside(qx, qy, config.width, config.height, config.border)
+    u, v, _ = _project(fwd, *level0(fa, config))
+    levels = getattr(config, "levels", 1)
+    level = getattr(fa, "level", None)
+    level = (np.zeros(len(u), np.intp) if level is None or levels == 1
+             else np.asarray(level, np.intp))
+    if levels == 1:
+        qx, qy = np.rint(u), np.rint(v)
+        keep = _inside(qx, qy, config.width, config.height, config.border)
+    else:
+        # Back to the level's own coordinates, where the rotated level image is described.
+        s_l = np.asarray(config.level_scales, np.float64)[level]
+        qx, qy = np.rint(u / s_l), np.rint(v / s_l)
+        size = np.asarray(config.level_sizes, np.float64)[level]
+        b = config.border
+        keep = (qx >= b) & (qx <= size[:, 0] - 1 - b) & (qy >= b) & (qy <= size[:, 1] - 1 - b)
     ia = strongest(fa, n, among=keep)
     total = len(ia)
     result = {"theta": theta, "total": total, "correct": 0, "error": math.nan,
@@ -393,11 +448,19 @@ def descriptor_rotation_error(image, config, theta, *, keypoints=500, extract=No
     if total == 0:
         return result
     da = np.asarray(fa.descriptors)[ia]
-    db = describe_at(rotated, config, qx[ia].astype(np.int64), qy[ia].astype(np.int64))
+    qxa, qya, la = qx[ia].astype(np.int64), qy[ia].astype(np.int64), level[ia]
+    if levels == 1:
+        db = describe_at(rotated, config, qxa, qya)
+    else:
+        pyramid = resize.pyramid(rotated, config)
+        db = np.zeros_like(da)
+        for lv in np.unique(la).tolist():
+            sel = la == lv
+            db[sel] = describe_at(pyramid[lv], config.level_config(lv), qxa[sel], qya[sel])
     d = hamming(da, db)
     j = np.argmin(d, axis=1)
     # Same rounded position counts as the right one (two originals may round to one q).
-    same = (qx[ia][j] == qx[ia]) & (qy[ia][j] == qy[ia])
+    same = (qxa[j] == qxa) & (qya[j] == qya) & (la[j] == la)
     c = int(same.sum())
     result.update(correct=c, error=1.0 - c / total,
                   mean_distance=float(np.diagonal(d).mean()))
@@ -422,6 +485,12 @@ def descriptor_comparison(image, config, *, extract=None):
     and drops the keypoints outside ``31 <= x < width - 31`` (same for y) -- none when
     ``config.border >= 31``. Dropped keypoints are not compared but counted; the kept ones are
     identified by ``class_id`` (the keypoint's index) and checked to have the same coordinates.
+
+    With several pyramid levels the ``cv2.KeyPoint`` of a level-l keypoint has ``cv2.ORB``'s
+    conventions (:func:`level0` position, ``octave = l``, size ``31 * S_l``) and is given to
+    ``cv2.ORB_create(nlevels=config.levels, scaleFactor=config.scale_factor).compute``, which
+    describes it on its own level-l image (measured: ~0.35 bit per keypoint at every level of
+    a 4-level pyramid, as at level 0).
 
     With the model, a descriptor equals OpenCV's at the bin's angle except where the integer blur
     differs from ``cv2.ORB``'s float blur (a few pixels, ~0.2 bit per keypoint on average); the
@@ -450,14 +519,25 @@ def descriptor_comparison(image, config, *, extract=None):
         raise ValueError("the features have no angle (features.angle is None); "
                          "descriptor_comparison needs the keypoint angles to give to OpenCV")
     angle = np.asarray(f.angle, np.float64) if n else np.zeros(0)
-    kps = [cv2.KeyPoint(float(xi), float(yi), _CV_SIZE, float(ai), 0.0, 0, i)
-           for i, (xi, yi, ai) in enumerate(zip(x, y, angle))]
-    kept, des = cv2.ORB_create().compute(img, kps) if kps else ((), None)
+    levels = getattr(config, "levels", 1)
+    if levels == 1:
+        px, py = x, y
+        size, octave = np.full(n, _CV_SIZE), np.zeros(n, np.intp)
+        orb = cv2.ORB_create()
+    else:
+        px, py = level0(f, config)
+        octave = np.asarray(f.level, np.intp)
+        size = _CV_SIZE * np.asarray(config.level_scales, np.float64)[octave]
+        orb = cv2.ORB_create(nlevels=levels, scaleFactor=config.scale_factor)
+    kps = [cv2.KeyPoint(float(xi), float(yi), float(si), float(ai), 0.0, int(oi), i)
+           for i, (xi, yi, si, ai, oi) in enumerate(zip(px, py, size, angle, octave))]
+    kept, des = orb.compute(img, kps) if kps else ((), None)
     if not kept or des is None:
         return {"mean": math.nan, "max": 0, "identical": math.nan, "count": 0, "dropped": n}
     idx = np.array([kp.class_id for kp in kept], np.intp)
     pts = np.array([kp.pt for kp in kept], np.float64)
-    if not (np.array_equal(pts[:, 0], x[idx]) and np.array_equal(pts[:, 1], y[idx])):
+    if not (np.array_equal(pts[:, 0], np.float32(px[idx]))
+            and np.array_equal(pts[:, 1], np.float32(py[idx]))):
         raise RuntimeError("cv2.ORB.compute moved keypoints; the comparison is not defined")
     d = np.bitwise_count(np.asarray(f.descriptors)[idx] ^ des).sum(axis=1)
     return {"mean": float(d.mean()), "max": int(d.max()), "identical": float((d == 0).mean()),
@@ -536,7 +616,9 @@ def repeatability(image, config, homographies=None, *, epsilon=3.0, extract=None
     least one visible keypoint (each homography weighs the same), ``nan`` if there is none.
 
     The measure is one-sided (the warped image's extra keypoints are not penalised), so a
-    detector firing everywhere scores high; read it together with the keypoint counts.
+    detector firing everywhere scores high; read it together with the keypoint counts. With
+    several pyramid levels, positions are level-0 positions (:func:`level0`) and the keypoints
+    of every level count.
 
     Parameters
     ----------
@@ -560,18 +642,242 @@ def repeatability(image, config, homographies=None, *, epsilon=3.0, extract=None
     hs = _homographies(homographies, config)
     w, h, border = config.width, config.height, config.border
     fa = extract(img, config)
+    ax, ay = level0(fa, config)
     ratios = []
     for hk in hs:
         warped = cv2.warpPerspective(img, hk, (w, h), flags=cv2.INTER_LINEAR,
                                      borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         fb = extract(warped, config)
-        u, v, ok = _project(hk, fa.x, fa.y)
+        u, v, ok = _project(hk, ax, ay)
         visible = ok & _inside(u, v, w, h, border)
         if not visible.any():
             continue
-        d = _nearest(u[visible], v[visible], fb.x, fb.y)
+        d = _nearest(u[visible], v[visible], *level0(fb, config))
         ratios.append(float((d <= eps).sum()) / float(visible.sum()))
     return float(np.mean(ratios)) if ratios else math.nan
+
+
+# -- the scale protocol ---------------------------------------------------------------------------
+
+#: Scale factors of :func:`scale_protocol` by default: zooming out to half the size and in to
+#: twice, roughly symmetric in the logarithm (0.7 ~ 1/1.43, 0.85 ~ 1/1.18) and never exactly a
+#: power of 1.2, so that no scale lands every keypoint on a pyramid level of the other copy.
+DEFAULT_SCALES = (0.5, 0.7, 0.85, 1.2, 1.4, 2.0)
+
+#: ``nfeatures`` given to ``cv2.ORB_create`` by :func:`scale_protocol`: more than any frame
+#: has, so that ``cv2.ORB`` returns every keypoint its levels keep (its per-level budgets
+#: then cut nothing) and the selection is the protocol's, as for the model.
+_CV_ALL = 1 << 20
+
+
+def _scales(scales):
+    if isinstance(scales, (str, bytes)):
+        raise ValueError(f"scales must be a non-empty sequence of positive numbers, not "
+                         f"{scales!r}")
+    try:
+        items = list(scales)
+    except TypeError:
+        raise ValueError(f"scales must be a non-empty sequence of positive numbers, not "
+                         f"{scales!r}") from None
+    if not items:
+        raise ValueError(f"scales must be a non-empty sequence of positive numbers, not "
+                         f"{scales!r}")
+    return tuple(_positive_number("scale", k, "a positive finite number") for k in items)
+
+
+def scale_homography(k, width, height):
+    """The 3x3 matrix of :func:`scale`: original (x, y, 1) to scaled-copy coordinates.
+
+    Definition, with ``w', h' = max(1, round(k w)), max(1, round(k h))`` the resized size and
+    ``(ox, oy)`` the copy's offset in the frame (below)::
+
+        x' = (x + 0.5) w' / w - 0.5 + ox,    y' = (y + 0.5) h' / h - 0.5 + oy
+
+    (``cv2.resize`` maps pixel centres so). ``ox = (w - w') // 2`` when the resized image is
+    narrower than the frame (it is padded) and ``ox = -((w' - w) // 2)`` when it is wider (it is
+    cropped); the same for y. The scale about the frame's centre is ``w' / w`` (``h' / h``),
+    ``k`` up to the rounding of the size; the offsets round to whole pixels, so the centre moves
+    by at most half a pixel.
+    """
+    k = _positive_number("scale", k, "a positive finite number")
+    out = []
+    for n in (width, height):
+        m = max(1, round(k * n))
+        off = (n - m) // 2 if m <= n else -((m - n) // 2)
+        out.append((m / n, 0.5 * m / n - 0.5 + off))
+    (sx, tx), (sy, ty) = out
+    return np.array([[sx, 0.0, tx], [0.0, sy, ty], [0.0, 0.0, 1.0]], np.float64)
+
+
+def scale(image, k):
+    """A copy of ``image`` scaled by ``k`` about its centre, fitted to the same frame size.
+
+    Definition: ``cv2.resize`` to ``max(1, round(k w)) x max(1, round(k h))`` (``INTER_AREA``
+    when shrinking, ``INTER_CUBIC`` when enlarging: the rules of ``orbacc.sim.sweep.fit_image``),
+    then fitted to ``w x h`` about the centre: a larger copy is centre-cropped (the view zooms
+    in, the outer part leaves the frame), a smaller one is centred on a black (0) frame, as
+    :func:`rotate` and :func:`repeatability` bring black into view. ``k = 1`` returns the image
+    itself. Offsets and the exact map: :func:`scale_homography`.
+
+    Parameters
+    ----------
+    image : numpy.ndarray, 2-D
+    k : float
+        > 0.
+
+    Returns
+    -------
+    (numpy.ndarray, numpy.ndarray)
+        The scaled copy (same shape and dtype) and its 3x3 homography (float64).
+    """
+    k = _positive_number("scale", k, "a positive finite number")
+    img = np.asarray(image)
+    if img.ndim != 2:
+        raise ValueError(f"image must be 2-D (grey), not {img.ndim}-D with shape {img.shape}")
+    h, w = img.shape
+    hom = scale_homography(k, w, h)
+    m_w, m_h = max(1, round(k * w)), max(1, round(k * h))
+    if (m_w, m_h) == (w, h):
+        return np.ascontiguousarray(img).copy(), hom
+    interp = cv2.INTER_AREA if m_w <= w and m_h <= h else cv2.INTER_CUBIC
+    resized = cv2.resize(np.ascontiguousarray(img), (m_w, m_h), interpolation=interp)
+    out = np.zeros_like(img)
+    # Per axis: crop (resized larger) or pad (smaller); the offsets of scale_homography.
+    src, dst = [], []
+    for n, m in ((h, m_h), (w, m_w)):
+        if m <= n:
+            o = (n - m) // 2
+            src.append(slice(0, m))
+            dst.append(slice(o, o + m))
+        else:
+            o = (m - n) // 2
+            src.append(slice(o, o + n))
+            dst.append(slice(0, n))
+    out[dst[0], dst[1]] = resized[src[0], src[1]]
+    return out, hom
+
+
+def _opencv_features(image, config):
+    """Every keypoint of ``cv2.ORB`` at the configuration's levels and scale factor, as a
+    Features-like namespace: level-0 ``x``, ``y`` (its ``pt``), ``score`` (its response),
+    ``descriptors``."""
+    orb = cv2.ORB_create(nfeatures=_CV_ALL, nlevels=getattr(config, "levels", 1),
+                         scaleFactor=float(getattr(config, "scale_factor", 1.2)),
+                         edgeThreshold=config.border, patchSize=31,
+                         fastThreshold=config.threshold_high)
+    kps, des = orb.detectAndCompute(image, None)
+    pts = np.array([kp.pt for kp in kps], np.float64).reshape(-1, 2)
+    return SimpleNamespace(x=pts[:, 0], y=pts[:, 1],
+                           score=np.array([kp.response for kp in kps], np.float64),
+                           descriptors=(des if des is not None
+                                        else np.zeros((0, 32), np.uint8)))
+
+
+def _scale_pair(xa, ya, fa, xb, yb, fb, hom, k, config, n, eps):
+    """One scale, one extractor: repeatability and matching error (see scale_protocol)."""
+    w, h, border = config.width, config.height, config.border
+    u, v, _ = _project(hom, xa, ya)
+    keep_a = _inside(u, v, w, h, border)
+    ub, vb, _ = _project(np.linalg.inv(hom), xb, yb)
+    keep_b = _inside(ub, vb, w, h, border)
+    ia = strongest(SimpleNamespace(score=fa.score, x=xa, y=ya), n, among=keep_a)
+    ib = np.sort(strongest(SimpleNamespace(score=fb.score, x=xb, y=yb), n, among=keep_b))
+    unit = max(1.0, k)                  # distances in pixels of the smaller copy
+    total = len(ia)
+    out = {"total": total, "selected_scaled": len(ib), "repeated": 0, "correct": 0,
+           "repeatability": math.nan, "error": math.nan}
+    if total == 0:
+        return out
+    if len(ib) == 0:
+        out.update(repeatability=0.0, error=1.0)
+        return out
+    near = _nearest(u[ia], v[ia], xb[ib], yb[ib]) / unit <= eps
+    d = hamming(np.asarray(fa.descriptors)[ia], np.asarray(fb.descriptors)[ib])
+    j = np.argmin(d, axis=1)                    # first minimum: lowest index
+    correct = np.hypot(xb[ib][j] - u[ia], yb[ib][j] - v[ia]) / unit <= eps
+    r, c = int(near.sum()), int(correct.sum())
+    out.update(repeated=r, correct=c, repeatability=r / total, error=1.0 - c / total)
+    return out
+
+
+def scale_protocol(image, config, scales=DEFAULT_SCALES, *, keypoints=500, epsilon=3.0,
+                   extract=None, opencv=True):
+    """Repeatability and matching error between a photograph and copies of it at other scales.
+
+    For each scale factor k, side by side for ``extract`` (default the bit-exact model at
+    ``config``'s levels) and, with ``opencv``, for ``cv2.ORB`` at the same levels:
+
+    1. ``scaled, H = scale(image, k)``: the copy resized by k about the centre and fitted to the
+       frame (cropped when k > 1, centred on black when k < 1; :func:`scale`). Both extractors
+       see the same two images.
+    2. Keypoints of both images at level-0 scale: the model's records through :func:`level0`
+       (level coordinates times ``config.level_scales``), ``cv2.ORB``'s ``pt`` as it gives it.
+       ``cv2.ORB`` is ``cv2.ORB_create(nlevels=config.levels, scaleFactor=config.scale_factor,
+       edgeThreshold=config.border, patchSize=31, fastThreshold=config.threshold_high)`` with
+       an ``nfeatures`` above any keypoint count, so that it returns every keypoint and the
+       selection below is the same for both (its ranking is its Harris response; the model's,
+       its score).
+    3. Shared region, as in :func:`rotation_error`: an original keypoint p is kept when ``H p``
+       is inside the scaled frame at ``config.border``; a scaled-copy keypoint q when
+       ``H^-1 q`` is inside the original frame at the border (this drops the corners along the
+       black surround of a smaller copy, and the part of a larger copy that is not in view in
+       the original). Then the ``keypoints`` strongest kept keypoints of each image.
+    4. Distances are measured in pixels of the *smaller* copy: ``|H p - q| / max(1, k)`` (in the
+       scaled copy when it is the smaller, k < 1, and in the original when k > 1), so that k and
+       1/k are judged alike and a keypoint found on a coarse level is not held to finer pixels
+       than it was found on.
+    5. ``repeatability``: fraction of the selected original keypoints with some selected scaled
+       keypoint within ``epsilon``; ``error``: each selected original keypoint is matched to the
+       selected scaled keypoint of smallest Hamming distance (ties: lowest index, raster order
+       for the model), ``1 - correct / total`` with correct meaning within ``epsilon`` (the
+       matching error of :func:`rotation_error`). ``nan`` when no original keypoint is kept;
+       1 and 0 when the scaled copy keeps none.
+
+    At k = 1 the copy is the image, so an extractor that gives distinct descriptors has
+    repeatability 1 and error 0.
+
+    Parameters
+    ----------
+    image : numpy.ndarray of uint8, shape (config.height, config.width)
+    config : OrbConfig
+    scales : sequence of float
+        Non-empty, each > 0; default :data:`DEFAULT_SCALES` (0.5, 0.7, 0.85, 1.2, 1.4, 2).
+    keypoints : int
+        At most this many keypoints per image, >= 1.
+    epsilon : float
+        Pixels (of the smaller copy), > 0.
+    extract : callable, optional
+        ``(image, config) -> Features``; default the bit-exact model.
+    opencv : bool
+        Also measure ``cv2.ORB`` (the ``cv2_`` keys).
+
+    Returns
+    -------
+    list of dict
+        One per scale, in the given order: ``scale``; ``repeatability``, ``error``, ``total``
+        (selected original keypoints), ``selected_scaled``, ``repeated``, ``correct`` of the
+        extractor; with ``opencv`` the same keys prefixed ``cv2_`` for ``cv2.ORB``.
+    """
+    scales = _scales(scales)
+    n = _integer("keypoints", keypoints, 1, "a positive integer")
+    eps = _positive_number("epsilon", epsilon, "pixels")
+    extract = _extractor(extract)
+    img = check_image(image, config)
+    fa = extract(img, config)
+    xa, ya = level0(fa, config)
+    ca = _opencv_features(img, config) if opencv else None
+    out = []
+    for k in scales:
+        scaled, hom = scale(img, k)
+        fb = extract(scaled, config)
+        row = {"scale": k}
+        row.update(_scale_pair(xa, ya, fa, *level0(fb, config), fb, hom, k, config, n, eps))
+        if opencv:
+            cb = _opencv_features(scaled, config)
+            pair = _scale_pair(ca.x, ca.y, ca, cb.x, cb.y, cb, hom, k, config, n, eps)
+            row.update((f"cv2_{key}", value) for key, value in pair.items())
+        out.append(row)
+    return out
 
 
 # -- agreement with the floating-point reference ------------------------------------------------
@@ -582,7 +888,8 @@ def reference_agreement(image, config):
     The model is :func:`orbacc.model.pipeline.extract` on ``config`` (which must be bit-exact);
     the reference is :func:`orbacc.model.reference.extract` on
     ``dataclasses.replace(config, gaussian="float", angle_bins=None)`` (float blur as inside
-    ``cv2.ORB``, continuous angles). Keypoints are *common* when they have the same (x, y).
+    ``cv2.ORB``, continuous angles). Keypoints are *common* when they have the same level and
+    the same (x, y) in it (the moments of the bound below are taken on that level's image).
     With M model, R reference and C common keypoints:
 
     * ``precision = C / M``, ``recall = C / R``, ``jaccard = C / (M + R - C)`` (``nan`` on an
@@ -617,8 +924,10 @@ def reference_agreement(image, config):
     img = check_image(image, config)
     fm = pipeline.extract(img, config)
     fr = _reference.extract(img, dataclasses.replace(config, gaussian="float", angle_bins=None))
-    km = fm.y.astype(np.int64) * config.width + fm.x
-    kr = fr.y.astype(np.int64) * config.width + fr.x
+    def key(f):             # (level, y, x); level coordinates are below the frame's size
+        return ((f.level.astype(np.int64) * config.height + f.y) * config.width + f.x)
+
+    km, kr = key(fm), key(fr)
     _, im, ir = np.intersect1d(km, kr, assume_unique=True, return_indices=True)
     m, r, c = len(km), len(kr), len(im)
 
@@ -627,7 +936,16 @@ def reference_agreement(image, config):
 
     bins = config.angle_bins
     diff = np.abs((fm.angle[im] - fr.angle[ir] + 180.0) % 360.0 - 180.0)
-    m10, m01 = moments.moments(img, fm.y[im], fm.x[im])
+    if config.levels == 1:
+        m10, m01 = moments.moments(img, fm.y[im], fm.x[im])
+    else:
+        m10 = np.zeros(c, np.int64)
+        m01 = np.zeros(c, np.int64)
+        level = fm.level[im]
+        for lv, level_image in enumerate(resize.pyramid(img, config)):
+            sel = level == lv
+            if sel.any():
+                m10[sel], m01[sel] = moments.moments(level_image, fm.y[im][sel], fm.x[im][sel])
     bound = 180.0 / bins + cordic.tolerance(config, m10, m01)
     exact = np.degrees(np.arctan2(m01, m10)) % 360.0      # reference.exact_angles, as moments
     exact_diff = np.abs((fm.angle[im] - exact + 180.0) % 360.0 - 180.0)
