@@ -1,4 +1,5 @@
-"""Plots of a sweep: every metric against every varied field, rotation error per θ, Pareto front.
+"""Plots of a sweep: every metric against every varied field, rotation error per θ, the scale
+protocol, Pareto front.
 
 The functions take the rows of a sweep (dicts, one per point, in the sweep's order) and the
 names of the varied fields, and write PNG files with matplotlib's object interface (no
@@ -26,6 +27,13 @@ Products of several fields
     depends on (``angle_bins`` for ``cordic_iterations``) is always a facet, so that each panel
     can label the default with its one value. A plot needing more facets than
     :data:`MAX_FACETS` is skipped with a note (sweep fewer values at once).
+
+The scale protocol
+    :func:`scale_figure` draws repeatability and matching error against the scale factor (a
+    base-2 logarithmic axis, one tick per scale): one solid line per point of the sweep (at most
+    :data:`MAX_LINES`, else the plot is skipped with a note) and, dashed in grey tones, one line
+    per distinct ``cv2.ORB`` result (points that differ only in fields ``cv2.ORB`` does not
+    have, such as ``angle_bins``, share one), labelled with its level count.
 """
 
 import dataclasses
@@ -36,8 +44,8 @@ import math
 from orbacc.model import OrbConfig
 
 __all__ = ["pareto_front", "number", "text", "metrics_vs", "errors_vs_bins", "pareto_plot",
-           "metrics_figure", "errors_figure", "pareto_figure", "axis_for", "roles", "Axis",
-           "DERIVED", "DEPENDS", "MAX_LINES", "MAX_FACETS"]
+           "metrics_figure", "errors_figure", "pareto_figure", "scale_plot", "scale_figure",
+           "axis_for", "roles", "Axis", "DERIVED", "DEPENDS", "MAX_LINES", "MAX_FACETS"]
 
 #: Most lines in one panel; more values of a field become facets instead.
 MAX_LINES = 8
@@ -289,6 +297,11 @@ def pareto_plot(rows, varied, lut, target, accuracy):
     return _as_png(pareto_figure(rows, varied, lut, target, accuracy))
 
 
+def scale_plot(rows, varied, scales, column):
+    """PNG of :func:`scale_figure`: ``(png bytes, None)`` or ``(None, why skipped)``."""
+    return _as_png(scale_figure(rows, varied, scales, column))
+
+
 def _as_png(outcome):
     fig, note = outcome
     return (None, note) if fig is None else (_png(fig), None)
@@ -467,4 +480,67 @@ def pareto_figure(rows, varied, lut, target, accuracy):
                                                  else ": detected again"), fontsize="medium")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize="small")
+    return fig, None
+
+
+def scale_figure(rows, varied, scales, column):
+    """Figure of the scale protocol: repeatability and matching error against the scale factor,
+    the model's points beside ``cv2.ORB`` at the same levels (module notes).
+
+    Parameters
+    ----------
+    rows : list of dict
+        The successful points.
+    varied : list of str
+        The varied fields (the labels of the model's lines).
+    scales : sequence of float
+    column : callable
+        ``column(measure, k)``: the column of ``measure`` (``scale_rep``, ``scale_err``,
+        ``cv2_scale_rep``, ``cv2_scale_err``) at scale ``k``.
+
+    Returns
+    -------
+    (matplotlib.figure.Figure or None, str or None)
+    """
+    scales = sorted(float(k) for k in scales)
+    mine = [r for r in rows if any(number(r.get(column(m, k))) is not None
+                                   for m in ("scale_rep", "scale_err") for k in scales)]
+    if not mine:
+        return None, "scale.png skipped: no successful point has scale-protocol results"
+    if len(mine) > MAX_LINES:
+        return None, (f"scale.png skipped: {len(mine)} points (at most {MAX_LINES} lines); "
+                      "sweep fewer values at once")
+    fig, axes = _figure(11.0, 4.4, 1, 2)
+    panels = (("scale_rep", "Repeatability", "fraction repeated within epsilon"),
+              ("scale_err", "Matching error", "fraction of wrong nearest-Hamming matches"))
+    for ax, (measure, title, ylabel) in zip(axes[0], panels):
+        seen = {}
+        for k, r in enumerate(mine):
+            pts = [(s, number(r.get(column(measure, s)))) for s in scales]
+            pts = [(x, y) for x, y in pts if y is not None]
+            if pts:
+                label = ", ".join(f"{n}={text(r[n])}" for n in varied) or "base"
+                ax.plot(*zip(*pts), marker=_MARKERS[k % len(_MARKERS)], color=f"C{k % 10}",
+                        label=f"orbacc {label}")
+            cv = tuple(number(r.get(column(f"cv2_{measure}", s))) for s in scales)
+            if any(y is not None for y in cv) and cv not in seen:
+                levels = r.get("levels", 1)
+                seen[cv] = f"cv2.ORB, {levels} level" + ("s" if levels != 1 else "")
+                if seen[cv] in list(seen.values())[:-1]:    # same levels, other numbers
+                    seen[cv] += f" ({len(seen)})"
+                shade = 0.15 + 0.5 * ((len(seen) - 1) % 4) / 3
+                pts = [(x, y) for x, y in zip(scales, cv) if y is not None]
+                ax.plot(*zip(*pts), linestyle="--", marker="x", color=str(shade),
+                        label=seen[cv])
+        ax.set_xscale("log", base=2)
+        ax.set_xticks(scales)
+        ax.set_xticklabels([f"{s:g}" for s in scales])
+        ax.minorticks_off()
+        ax.axvline(1.0, color="0.8", linewidth=0.8)
+        ax.set_xlabel("scale factor of the copy")
+        ax.set_ylabel(ylabel, fontsize="small")
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_title(f"Scale protocol: {title.lower()}", fontsize="small")
+        ax.grid(True, alpha=0.3)
+    _legend(fig, list(axes.flat), None)
     return fig, None

@@ -15,6 +15,9 @@ Cartesian product of the ``--vary`` lists, applied to the base configuration (``
 - ``DIR/error_vs_bins.png``: rotation error against ``angle_bins``, one line per θ, both
   readings (detected again, descriptors alone), one row of panels per combination of the other
   varied fields, when ``angle_bins`` is varied;
+- ``DIR/scale.png``: the scale protocol's repeatability and matching error against the scale
+  factor, each point of the sweep beside ``cv2.ORB`` at the same levels, unless
+  ``--scales none`` (rules in :mod:`orbacc.sim.plots`);
 - ``DIR/pareto.png``: ``rot_err_mean`` and ``dg_err_mean`` against LUTs with the Pareto front
   (:func:`pareto_front`) highlighted, when ``--synth`` ran.
 
@@ -46,8 +49,26 @@ Metrics (the default per-point function :func:`evaluate_point`, from ``orbacc.mo
       (which needs a bit-exact configuration: a point with ``gaussian=float`` or
       ``angle_bins=none`` fails).
     - ``keypoints``: keypoints the model finds (``reference_agreement``'s ``model`` count).
+    - The scale protocol (``scale_protocol(image, config, scales)``: the photograph against
+      copies of itself scaled by each k of ``scales`` about the centre and fitted to the frame,
+      cropped when k > 1 and centred on black when k < 1; the 500 strongest keypoints in the
+      shared region, 3 px in pixels of the smaller copy; see its docstring):
+      ``scale_rep_<k>`` (repeatability: fraction of the original's keypoints found again at
+      their scaled position), ``scale_err_<k>`` (matching error: fraction of nearest-Hamming
+      matches farther than 3 px), and ``cv2_scale_rep_<k>``, ``cv2_scale_err_<k>``, the same
+      for ``cv2.ORB`` at the configuration's ``levels`` and ``scale_factor`` on the same
+      images; ``<k>`` with ``%g``. ``scale_rep_mean``, ``scale_err_mean``,
+      ``cv2_scale_rep_mean``, ``cv2_scale_err_mean`` are the means over the scales.
 
-    The default θ are :data:`DEFAULT_THETAS` = 5, 10, 20, 30, 45 degrees. The rotation error of
+    The default θ are :data:`DEFAULT_THETAS` = 5, 10, 20, 30, 45 degrees; the default scales
+    :data:`DEFAULT_SCALES` = 0.5, 0.7, 0.85, 1.2, 1.4, 2 (``--scales K ...`` to choose others,
+    ``--scales none`` to skip the protocol). The scale protocol is on by default because it is
+    cheap: one extraction per scale and image for the model and for ``cv2.ORB``, about a third
+    of a point's metric time at 640x480 (a 640x480 point with the default θ and scales took
+    1.0 s for the other metrics and 0.6 s more for the scales on 2 cores, one level; synthesis,
+    when it runs, takes minutes).
+
+    The rotation error of
     binned orientations depends on θ modulo the bin width (a rotation by a whole number of bins
     moves every keypoint's bin by that number and keeps its descriptor), so a spread of θ samples
     several phases against every usual bin count; the spread stays within the rotations that
@@ -83,12 +104,14 @@ Units (:data:`COLUMN_UNITS`, also under ``units`` in ``sweep.json``)
       degrees); ``cordic_iterations``: CORDIC stages; ``band_capacity``: admitted candidates
       per band of cells; ``score``: ``opencv`` or ``sad``; ``blur_before_fast``: ``true`` or
       ``false``; ``levels``: pyramid levels; ``scale_factor``: ratio of consecutive level
-      sizes.
+      sizes; ``engines``: descriptor engines of the core.
     - ``rot_err_*``, ``dg_err_*``: fraction (0..1) of the selected keypoints whose
       nearest-Hamming match is wrong.
     - ``desc_dist``, ``ref_mean_hamming``: bits (mean Hamming distance, 0..256).
     - ``repeatability``, ``ref_precision``, ``ref_recall``, ``ref_jaccard``,
       ``ref_angle_within_half_bin``: fractions (0..1).
+    - ``scale_rep_*``, ``scale_err_*``, ``cv2_scale_rep_*``, ``cv2_scale_err_*`` (also
+      ``scale_rep_mean`` and ``cv2_scale_rep_mean``): fractions (0..1).
     - ``keypoints``: keypoints per image (mean over the images).
     - ``lut``, ``carry``, ``lutram``, ``dsp``: cells (LUT1..LUT6 and INV, CARRY4, LUT-RAM,
       DSP48E2); ``lut4``: LUT4s (logic, carry and RAM, as nextpnr counts them); ``ff``:
@@ -117,19 +140,19 @@ Parallelism
 
 Resuming
     Each finished point is stored as ``DIR/points/<hash>.json`` (written atomically), the hash
-    covering the configuration, the images (names and pixel hashes), the θ, the synthesis target,
-    :data:`METRICS_VERSION`, the per-point function's name and the code the results depend on
-    (the sources of ``orbacc.model``, with synthesis also ``orbacc.hw`` and the generator, and
-    the versions of numpy, OpenCV and the synthesis tools). A rerun reuses them (the progress
-    bar counts them as cached), so an interrupted sweep continues where it stopped, and the CSV
-    of a resumed sweep equals the one of an uninterrupted run; a changed model is evaluated
-    again.
+    covering the configuration, the images (names and pixel hashes), the θ, the scales, the
+    synthesis target, :data:`METRICS_VERSION`, the per-point function's name and the code the
+    results depend on (the sources of ``orbacc.model``, with synthesis also ``orbacc.hw`` and
+    the generator, and the versions of numpy, OpenCV and the synthesis tools). A rerun reuses
+    them (the progress bar counts them as cached), so an interrupted sweep continues where it
+    stopped, and the CSV of a resumed sweep equals the one of an uninterrupted run; a changed
+    model is evaluated again.
 
 Failures
     A point that raises is reported at once on stderr (one line: which point, the error), the
     sweep goes on, its row is kept with the ``error`` column set and no cached file, the failed
     points are listed at the end, and :func:`run` returns 1. Bad input (unknown field, bad value,
-    missing image, bad θ, unusable output directory) raises :class:`SweepError` or
+    missing image, bad θ or scale, unusable output directory) raises :class:`SweepError` or
     :class:`~orbacc.model.ConfigError` / :class:`~orbacc.sim.images.ImageError` (all
     ``ValueError``) with a one-line message, before any work.
 
@@ -176,14 +199,26 @@ __all__ = ["parse_vary", "points", "run_sweep", "pareto_front", "evaluate_point"
            "fit_image", "add_arguments", "run", "SweepError", "SweepInterrupted", "SweepRows",
            "DEFAULT_THETAS", "COLUMN_UNITS", "column_unit", "versions", "plot_columns",
            "DEFAULT_IMAGES", "METRICS_VERSION", "SYNTH_TARGETS", "RESOURCE_COLUMNS",
-           "REFERENCE_KEYS", "theta_column", "dg_column", "metric_columns"]
+           "REFERENCE_KEYS", "theta_column", "dg_column", "metric_columns", "DEFAULT_SCALES",
+           "SCALE_MEASURES", "scale_column", "scale_columns", "check_scales", "parse_scales"]
 
 #: Bump when the meaning of a metric, the image fitting or the row layout changes: cached
 #: points of another version are recomputed.
-METRICS_VERSION = 2
+METRICS_VERSION = 3
 
 #: Rotations (degrees) of the rotation-error metric by default.
 DEFAULT_THETAS = (5.0, 10.0, 20.0, 30.0, 45.0)
+
+#: Scale factors of the scale protocol by default (``orbacc.model.metrics.DEFAULT_SCALES``).
+DEFAULT_SCALES = (0.5, 0.7, 0.85, 1.2, 1.4, 2.0)
+
+#: The measures of the scale protocol, as column prefixes: repeatability and matching error of
+#: the model, then of ``cv2.ORB`` at the same levels.
+SCALE_MEASURES = ("scale_rep", "scale_err", "cv2_scale_rep", "cv2_scale_err")
+
+#: Keys of one scale of ``metrics.scale_protocol`` behind each measure.
+_SCALE_KEYS = {"scale_rep": "repeatability", "scale_err": "error",
+               "cv2_scale_rep": "cv2_repeatability", "cv2_scale_err": "cv2_error"}
 
 #: Images of a sweep by default: two of scikit-image's bundled photographs (512 x 512).
 DEFAULT_IMAGES = ("skimage:astronaut", "skimage:camera")
@@ -391,11 +426,30 @@ def dg_column(theta):
     return f"dg_err_{float(theta):g}"
 
 
-def metric_columns(thetas):
+def scale_column(measure, k):
+    """The column of ``measure`` (one of :data:`SCALE_MEASURES`) at scale ``k``:
+    ``<measure>_<k %g>`` (``scale_err_0.7``, ``cv2_scale_rep_2``); ``k = "mean"`` gives the
+    mean over the scales (``scale_err_mean``)."""
+    if measure not in SCALE_MEASURES:
+        raise ValueError(f"measure must be one of {', '.join(SCALE_MEASURES)}, not {measure!r}")
+    return f"{measure}_mean" if k == "mean" else f"{measure}_{float(k):g}"
+
+
+def scale_columns(scales):
+    """The scale-protocol columns for ``scales``, in CSV order: the four means, then per
+    measure its per-scale columns. Empty when ``scales`` is empty."""
+    if not scales:
+        return []
+    return ([scale_column(m, "mean") for m in SCALE_MEASURES]
+            + [scale_column(m, k) for m in SCALE_MEASURES for k in scales])
+
+
+def metric_columns(thetas, scales=DEFAULT_SCALES):
     """The metric columns of :func:`evaluate_point`, in CSV order."""
     return ([theta_column(t) for t in thetas] + ["rot_err_mean"]
             + [dg_column(t) for t in thetas] + ["dg_err_mean", "desc_dist", "repeatability"]
-            + [f"ref_{k}" for k in REFERENCE_KEYS] + ["keypoints"])
+            + [f"ref_{k}" for k in REFERENCE_KEYS] + ["keypoints"]
+            + scale_columns(tuple(scales or ())))
 
 
 def _mean(values):
@@ -403,7 +457,7 @@ def _mean(values):
     return math.fsum(values) / len(values) if values else float("nan")
 
 
-def evaluate_point(config, images, thetas, synth=None):
+def evaluate_point(config, images, thetas, synth=None, scales=DEFAULT_SCALES):
     """Measure one configuration: the metrics averaged over the images, and its resources.
 
     Parameters
@@ -415,6 +469,9 @@ def evaluate_point(config, images, thetas, synth=None):
         Rotations (degrees) of the rotation-error metric.
     synth : str or None
         Synthesis target (``"xilinx"`` or ``"ecp5"``), or None for no synthesis.
+    scales : sequence of float
+        Scale factors of the scale protocol (``metrics.scale_protocol``, the model beside
+        ``cv2.ORB`` at the same levels); empty or None for none.
 
     Returns
     -------
@@ -424,7 +481,9 @@ def evaluate_point(config, images, thetas, synth=None):
     """
     from orbacc.model import metrics
 
-    per = {c: [] for c in metric_columns(thetas) if c not in ("rot_err_mean", "dg_err_mean")}
+    scales = tuple(scales or ())
+    means = {"rot_err_mean", "dg_err_mean"} | {scale_column(m, "mean") for m in SCALE_MEASURES}
+    per = {c: [] for c in metric_columns(thetas, scales) if c not in means}
     for image in images:
         for theta in thetas:
             per[theta_column(theta)].append(metrics.rotation_error(image, config, theta)["error"])
@@ -436,9 +495,16 @@ def evaluate_point(config, images, thetas, synth=None):
         for key in REFERENCE_KEYS:
             per[f"ref_{key}"].append(agreement[key])
         per["keypoints"].append(agreement["model"])
+        if scales:
+            for one in metrics.scale_protocol(image, config, scales):
+                for m in SCALE_MEASURES:
+                    per[scale_column(m, one["scale"])].append(one[_SCALE_KEYS[m]])
     result = {c: _mean(v) for c, v in per.items()}
     result["rot_err_mean"] = _mean([result[theta_column(t)] for t in thetas])
     result["dg_err_mean"] = _mean([result[dg_column(t)] for t in thetas])
+    if scales:
+        for m in SCALE_MEASURES:
+            result[scale_column(m, "mean")] = _mean([result[scale_column(m, k)] for k in scales])
     if synth is not None:
         from orbacc.sim import synth as synth_mod
         report = synth_mod.synthesize(config, synth)
@@ -449,16 +515,20 @@ def evaluate_point(config, images, thetas, synth=None):
     return result
 
 
-def run_point(evaluate, config, images, thetas, synth):
+def run_point(evaluate, config, images, thetas, synth, scales=None):
     """Fit the images to ``config``, call ``evaluate(config, fitted, thetas, synth)``, time it.
 
-    The function every executor (inline, processes, dask) runs; returns
-    ``(result, seconds)``, the result made JSON-ready (numpy scalars to Python numbers, NaN to
-    None; anything else but numbers and strings raises). Top-level, so it pickles by reference.
+    With ``scales`` (not None) the call is ``evaluate(..., synth, scales=scales)``. The
+    function every executor (inline, processes, dask) runs; returns ``(result, seconds)``, the
+    result made JSON-ready (numpy scalars to Python numbers, NaN to None; anything else but
+    numbers and strings raises). Top-level, so it pickles by reference.
     """
     fitted = [fit_image(img, config.width, config.height) for img in images]
     start = time.perf_counter()
-    result = evaluate(config, fitted, tuple(thetas), synth)
+    if scales is None:
+        result = evaluate(config, fitted, tuple(thetas), synth)
+    else:
+        result = evaluate(config, fitted, tuple(thetas), synth, scales=tuple(scales))
     seconds = time.perf_counter() - start
     if not isinstance(result, dict):
         raise TypeError(f"the per-point function returned {type(result).__name__}, not a dict")
@@ -504,11 +574,13 @@ COLUMN_UNITS = {
     "cell_size": "pixels", "score": "name", "blur_before_fast": "boolean",
     "gaussian": "name or q (kernel sum 2^q)", "angle_bins": "bins per turn",
     "cordic_iterations": "stages", "border": "pixels", "band_capacity": "candidates per band",
-    "levels": "pyramid levels", "scale_factor": "ratio",
+    "levels": "pyramid levels", "scale_factor": "ratio", "engines": "descriptor engines",
     "rot_err_mean": "fraction", "dg_err_mean": "fraction", "desc_dist": "bits",
     "repeatability": "fraction", "ref_precision": "fraction", "ref_recall": "fraction",
     "ref_jaccard": "fraction", "ref_angle_within_half_bin": "fraction",
     "ref_mean_hamming": "bits", "keypoints": "keypoints per image",
+    "scale_rep_mean": "fraction", "scale_err_mean": "fraction",
+    "cv2_scale_rep_mean": "fraction", "cv2_scale_err_mean": "fraction",
     "lut": "LUT cells", "ff": "flip-flops", "carry": "CARRY4 cells",
     "lutram": "LUT-RAM cells", "bram": "RAMB36 equivalents", "dsp": "DSP cells",
     "lut4": "LUT4s", "ebr": "EBR blocks (18 kbit)", "fmax_mhz": "MHz",
@@ -518,11 +590,12 @@ COLUMN_UNITS = {
 
 
 def column_unit(column):
-    """The unit of a column of ``sweep.csv`` (:data:`COLUMN_UNITS`; ``rot_err_<θ>`` and
-    ``dg_err_<θ>`` are fractions), or None for a column of a custom per-point function."""
+    """The unit of a column of ``sweep.csv`` (:data:`COLUMN_UNITS`; ``rot_err_<θ>``,
+    ``dg_err_<θ>`` and the scale protocol's ``<measure>_<k>`` are fractions), or None for a
+    column of a custom per-point function."""
     if column in COLUMN_UNITS:
         return COLUMN_UNITS[column]
-    if column.startswith(("rot_err_", "dg_err_")):
+    if column.startswith(("rot_err_", "dg_err_") + tuple(f"{m}_" for m in SCALE_MEASURES)):
         return "fraction"
     return None
 
@@ -679,6 +752,51 @@ def _check_thetas(thetas):
     return thetas
 
 
+def check_scales(scales):
+    """Validate the scale factors of the scale protocol; return them as a tuple of floats.
+
+    ``None`` and an empty sequence mean no scale protocol (an empty tuple).
+
+    Raises
+    ------
+    SweepError
+        A value that is not a positive finite number, or one given twice (by its column name).
+    """
+    if scales is None:
+        return ()
+    if isinstance(scales, (str, bytes)):
+        raise SweepError(f"--scales must be positive numbers, not {scales!r}")
+    out = []
+    for k in scales:
+        try:
+            value = float(k)
+        except (TypeError, ValueError):
+            raise SweepError(f"--scales must be positive numbers, not {k!r}") from None
+        if isinstance(k, bool) or not math.isfinite(value) or value <= 0:
+            raise SweepError(f"--scales must be positive finite numbers, not {k!r}")
+        out.append(value)
+    names = [f"{k:g}" for k in out]
+    for name in names:
+        if names.count(name) > 1:
+            raise SweepError(f"--scales: scale {name} is given twice")
+    return tuple(out)
+
+
+def parse_scales(texts):
+    """The ``--scales`` values of the command line: ``none`` alone turns the scale protocol
+    off (an empty tuple), otherwise numbers (:func:`check_scales`)."""
+    texts = list(texts)
+    if [str(t).strip().lower() for t in texts] == ["none"]:
+        return ()
+    for t in texts:
+        try:
+            float(t)
+        except (TypeError, ValueError):
+            raise SweepError(f"--scales must be positive numbers (or none alone), not "
+                             f"{t!r}") from None
+    return check_scales(texts)
+
+
 def _check_out_dir(out_dir):
     out_dir = Path(out_dir)
     try:
@@ -697,7 +815,8 @@ def _stderr_log(message):
 
 
 def run_sweep(base_config, vary, images, out_dir, *, thetas=DEFAULT_THETAS, synth=None,
-              workers=None, dask_address=None, progress=True, evaluate=None, log=None):
+              workers=None, dask_address=None, progress=True, evaluate=None, log=None,
+              scales=None):
     """Evaluate every point of the sweep; write ``sweep.csv``, ``sweep.json`` and the plots.
 
     Parameters
@@ -724,6 +843,11 @@ def run_sweep(base_config, vary, images, out_dir, *, thetas=DEFAULT_THETAS, synt
         function for processes and dask); default :func:`evaluate_point`.
     log : callable or None
         ``log(line)`` for the one-line reports (failures, skipped plots); default stderr.
+    scales : sequence of float or None
+        Scale factors of the scale protocol, passed to the per-point function as
+        ``scales=``; ``()`` turns it off. None: :data:`DEFAULT_SCALES` with the default
+        per-point function, and no ``scales`` argument at all for another one (whose
+        signature then stays ``(config, images, thetas, synth)``).
 
     Returns
     -------
@@ -739,6 +863,13 @@ def run_sweep(base_config, vary, images, out_dir, *, thetas=DEFAULT_THETAS, synt
     log = _stderr_log if log is None else log
     evaluate = evaluate_point if evaluate is None else evaluate
     thetas = _check_thetas(thetas)
+    if scales is None:
+        scales = DEFAULT_SCALES if evaluate is evaluate_point else None
+    else:
+        scales = check_scales(scales)
+    # What the per-point function is given: None (nothing) for a custom one without scales.
+    scale_arg = None if scales is None or (not scales and evaluate is not evaluate_point) \
+        else scales
     if synth is not None and synth not in SYNTH_TARGETS:
         raise SweepError(f"--synth must be one of {', '.join(SYNTH_TARGETS)}, not {synth!r}")
     if synth is not None and evaluate is evaluate_point:
@@ -771,6 +902,7 @@ def run_sweep(base_config, vary, images, out_dir, *, thetas=DEFAULT_THETAS, synt
     for config in configs:
         key = {"metrics_version": METRICS_VERSION, "config": _plain(config.to_dict()),
                "images": image_ids, "thetas": list(thetas), "synth": synth,
+               "scales": None if scale_arg is None else list(scale_arg),
                "evaluate": _function_name(evaluate), "code": code}
         digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:24]
         keys.append(key)
@@ -818,7 +950,7 @@ def run_sweep(base_config, vary, images, out_dir, *, thetas=DEFAULT_THETAS, synt
     try:
         with _signals_interrupt():
             _evaluate_pending(pending, dask_address, workers, evaluate, configs, raw, thetas,
-                              synth, done)
+                              synth, done, scale_arg)
     except KeyboardInterrupt as e:
         # Whatever the sweep started and is still running goes too (inline points' tools).
         _kill_new_descendants(before)
@@ -829,11 +961,12 @@ def run_sweep(base_config, vary, images, out_dir, *, thetas=DEFAULT_THETAS, synt
         bar.close()
 
     rows = SweepRows(_make_row(configs[i], names, results[i], errors[i]) for i in range(total))
-    rows.columns = _columns(rows, names, thetas, synth)
+    rows.columns = _columns(rows, names, thetas, synth, scale_arg or ())
     rows.failed = [r for r in rows if r["error"]]
     rows.cached = n_cached
     rows.notes = []
-    rows.outputs = _write_outputs(rows, out_dir, base_config, vary, images, thetas, synth)
+    rows.outputs = _write_outputs(rows, out_dir, base_config, vary, images, thetas, synth,
+                                  scale_arg or ())
     for note in rows.notes:
         log(f"{_PROG}: note: {note}")
     if rows.failed:
@@ -844,20 +977,20 @@ def run_sweep(base_config, vary, images, out_dir, *, thetas=DEFAULT_THETAS, synt
 
 
 def _evaluate_pending(pending, dask_address, workers, evaluate, configs, raw, thetas, synth,
-                      done):
+                      done, scales=None):
     """Evaluate the points not cached, inline, in local processes or on dask."""
     if not pending:
         return
     if dask_address is not None:
-        _run_dask(dask_address, evaluate, configs, raw, thetas, synth, pending, done)
+        _run_dask(dask_address, evaluate, configs, raw, thetas, synth, pending, done, scales)
         return
     n = min(workers or os.cpu_count() or 1, len(pending))
     if n > 1:
-        _run_processes(n, evaluate, configs, raw, thetas, synth, pending, done)
+        _run_processes(n, evaluate, configs, raw, thetas, synth, pending, done, scales)
         return
     for i in pending:
         try:
-            outcome = run_point(evaluate, configs[i], raw, thetas, synth)
+            outcome = run_point(evaluate, configs[i], raw, thetas, synth, scales)
         except Exception as e:
             done(i, exc=e)
         else:
@@ -952,7 +1085,7 @@ def _read_cached(path, key):
     return doc["result"], doc.get("seconds")
 
 
-def _run_processes(n, evaluate, configs, raw, thetas, synth, pending, done):
+def _run_processes(n, evaluate, configs, raw, thetas, synth, pending, done, scales=None):
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
@@ -960,7 +1093,7 @@ def _run_processes(n, evaluate, configs, raw, thetas, synth, pending, done):
     pool = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
                                initializer=_init_worker, initargs=(os.getpid(),))
     try:
-        futures = {pool.submit(run_point, evaluate, configs[i], raw, thetas, synth): i
+        futures = {pool.submit(run_point, evaluate, configs[i], raw, thetas, synth, scales): i
                    for i in pending}
         for future in as_completed(futures):
             i = futures[future]
@@ -995,7 +1128,7 @@ def _kill_workers(pool):
             pass
 
 
-def _run_dask(address, evaluate, configs, raw, thetas, synth, pending, done):
+def _run_dask(address, evaluate, configs, raw, thetas, synth, pending, done, scales=None):
     try:
         import distributed
     except ImportError as e:
@@ -1009,7 +1142,7 @@ def _run_dask(address, evaluate, configs, raw, thetas, synth, pending, done):
     try:
         images = client.scatter(raw)
         token = secrets.token_hex(4)
-        futures = {client.submit(run_point, evaluate, configs[i], images, thetas, synth,
+        futures = {client.submit(run_point, evaluate, configs[i], images, thetas, synth, scales,
                                  key=f"orbacc-sweep-{token}-{i}", pure=False): i
                    for i in pending}
         for future in distributed.as_completed(list(futures)):
@@ -1040,10 +1173,10 @@ def _make_row(config, names, outcome, error):
     return row
 
 
-def _columns(rows, names, thetas, synth):
+def _columns(rows, names, thetas, synth, scales=()):
     fields = list(names) + [f for f in _FIELDS if f not in names]
     present = set().union(*(r.keys() for r in rows)) if rows else set()
-    metrics = [c for c in metric_columns(thetas) if c in present]
+    metrics = [c for c in metric_columns(thetas, scales) if c in present]
     resources = [c for c in RESOURCE_COLUMNS.get(synth, ()) if c in present]
     known = set(fields) | set(metrics) | set(resources) | {"seconds", "error"}
     extras = sorted(present - known)
@@ -1055,7 +1188,7 @@ def _columns(rows, names, thetas, synth):
     return columns
 
 
-def _write_outputs(rows, out_dir, base_config, vary, images, thetas, synth):
+def _write_outputs(rows, out_dir, base_config, vary, images, thetas, synth, scales=()):
     outputs = []
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
@@ -1070,7 +1203,7 @@ def _write_outputs(rows, out_dir, base_config, vary, images, thetas, synth):
             "base": _plain(base_config.to_dict()),
             "vary": [[n, _plain(list(v))] for n, v in vary],
             "images": list(images), "thetas": list(thetas), "synth": synth,
-            "metrics_version": METRICS_VERSION,
+            "scales": list(scales), "metrics_version": METRICS_VERSION,
             "fit": "centre crop to the aspect ratio, then cv2.resize to width x height "
                    "(INTER_AREA shrinking, INTER_CUBIC enlarging)",
         },
@@ -1082,7 +1215,7 @@ def _write_outputs(rows, out_dir, base_config, vary, images, thetas, synth):
     }
     _write_atomic(out_dir / "sweep.json", (json.dumps(doc, indent=1) + "\n").encode())
     outputs.append(out_dir / "sweep.json")
-    outputs += _plots(rows, out_dir, [n for n, _ in vary], thetas, synth, rows.notes)
+    outputs += _plots(rows, out_dir, [n for n, _ in vary], thetas, synth, rows.notes, scales)
     return outputs
 
 
@@ -1093,12 +1226,12 @@ def _number(value):
     return plots.number(value)
 
 
-def _plots(rows, out_dir, names, thetas, synth, notes):
+def _plots(rows, out_dir, names, thetas, synth, notes, scales=()):
     """Write the plots that apply (module notes); add a note for each one skipped."""
     written = []
     ok = [r for r in rows if not r["error"]]
     lut = _LUT_BRAM.get(synth, (None, None))[0]
-    columns = plot_columns(rows.columns, thetas, synth)
+    columns = plot_columns(rows.columns, thetas, synth, scales)
     units = {c: column_unit(c) for c in columns}
 
     def save(name, outcome):
@@ -1123,14 +1256,20 @@ def _plots(rows, out_dir, names, thetas, synth, notes):
     else:
         save("pareto.png", plots.pareto_plot(ok, names, lut, synth,
                                              ["rot_err_mean", "dg_err_mean"]))
+    if not scales:
+        notes.append("scale.png skipped: no scale protocol (--scales none)")
+    else:
+        save("scale.png", plots.scale_plot(ok, names, scales, scale_column))
     return written
 
 
-def plot_columns(columns, thetas, synth):
+def plot_columns(columns, thetas, synth, scales=()):
     """The columns of ``metrics_vs_<field>.png``, one panel each: the metrics without the
-    per-θ columns (those are in ``error_vs_bins.png``), any extra column of the per-point
-    function, and the resources without ``synth_seconds``."""
+    per-θ columns (those are in ``error_vs_bins.png``) and the per-scale columns (in
+    ``scale.png``), any extra column of the per-point function, and the resources without
+    ``synth_seconds``."""
     skip = set(_FIELDS) | {theta_column(t) for t in thetas} | {dg_column(t) for t in thetas}
+    skip |= {scale_column(m, k) for m in SCALE_MEASURES for k in scales}
     skip |= {"seconds", "error", "synth_seconds"}
     return [c for c in columns if c not in skip]
 
@@ -1161,6 +1300,11 @@ def add_arguments(parser):
                         default=list(DEFAULT_THETAS),
                         help="rotations of the rotation-error metric in degrees; default "
                              + " ".join(f"{t:g}" for t in DEFAULT_THETAS))
+    parser.add_argument("--scales", metavar="K", nargs="+", default=None,
+                        help="scale factors of the scale protocol (the image against copies "
+                             "of itself scaled by K, the model beside cv2.ORB at the same "
+                             "levels), or none to skip it; default "
+                             + " ".join(f"{k:g}" for k in DEFAULT_SCALES))
     parser.add_argument("--synth", choices=SYNTH_TARGETS, default=None,
                         help="also synthesise every point for this target (minutes per point; "
                              "cached)")
@@ -1188,7 +1332,8 @@ def run(args, config):
     """Run ``orbacc sweep`` from parsed arguments and the base configuration.
 
     Prints one line per point (varied values, ``rot_err_mean``, ``dg_err_mean``, ``desc_dist``,
-    the LUT count when synthesised) and the output paths on stdout; returns 0, or 1 when any
+    with the scale protocol ``scale_err_mean`` and ``cv2_scale_err_mean``, the LUT count when
+    synthesised) and the output paths on stdout; returns 0, or 1 when any
     point failed. An interrupted sweep (:class:`SweepInterrupted`) gives one line on stderr and
     returns 128 + the signal number (130 for Ctrl-C, 143 for SIGTERM), as a shell reports a
     process killed by that signal.
@@ -1196,23 +1341,25 @@ def run(args, config):
     if args.dask is not None and args.workers is not None:
         raise SweepError("--workers and --dask exclude each other (the cluster has its own workers)")
     vary = parse_vary(args.vary, base=config)
+    texts = getattr(args, "scales", None)
+    scales = DEFAULT_SCALES if texts is None else parse_scales(texts)
     try:
         rows = run_sweep(config, vary, args.images, args.out, thetas=args.thetas,
                          synth=args.synth, workers=args.workers, dask_address=args.dask,
-                         progress=not args.no_progress)
+                         progress=not args.no_progress, scales=scales)
     except SweepInterrupted as e:
         print(f"{_PROG}: {e}: {e.finished} of {e.total} points done, kept in "
               f"{e.out_dir / 'points'}; the same command resumes from them", file=sys.stderr)
         return 128 + int(e.signum)
     names = [n for n, _ in vary]
     lut = _LUT_BRAM[args.synth][0] if args.synth else None
-    header = (names + ["rot_err_mean", "dg_err_mean", "desc_dist"] + ([lut] if lut else [])
-              + ["status"])
+    shown = ["rot_err_mean", "dg_err_mean", "desc_dist"] + (
+        ["scale_err_mean", "cv2_scale_err_mean"] if scales else [])
+    header = names + shown + ([lut] if lut else []) + ["status"]
     table = [header]
     for row in rows:
         table.append([_text(row[n]) for n in names]
-                     + [_fmt(row.get("rot_err_mean")), _fmt(row.get("dg_err_mean")),
-                        _fmt(row.get("desc_dist"))]
+                     + [_fmt(row.get(c)) for c in shown]
                      + ([_fmt(row.get(lut))] if lut else [])
                      + ["FAILED" if row["error"] else "ok"])
     widths = [max(len(r[k]) for r in table) for k in range(len(header))]

@@ -418,7 +418,7 @@ def test_run_end_to_end_with_the_real_metrics(tmp_path, capsys):
     assert sweep.run(args, base) == 0
     stdout = capsys.readouterr().out.splitlines()
     assert stdout[0].split() == ["angle_bins", "rot_err_mean", "dg_err_mean", "desc_dist",
-                                 "status"]
+                                 "scale_err_mean", "cv2_scale_err_mean", "status"]
     assert [line.split()[0] for line in stdout[1:3]] == ["8", "32"]
     assert all(line.split()[-1] == "ok" for line in stdout[1:3])
     assert "2 points (0 cached, 0 failed)" in stdout[3] and str(out / "sweep.csv") in stdout[3]
@@ -438,10 +438,26 @@ def test_run_end_to_end_with_the_real_metrics(tmp_path, capsys):
         for key in sweep.REFERENCE_KEYS:
             assert row[f"ref_{key}"] == repr(agreement[key]), key
         assert float(row["keypoints"]) == agreement["model"]
+        # The scale protocol at the default scales, the model beside cv2.ORB.
+        protocol = metrics.scale_protocol(image, config, sweep.DEFAULT_SCALES)
+        for one in protocol:
+            k = one["scale"]
+            assert row[sweep.scale_column("scale_rep", k)] == repr(one["repeatability"])
+            assert row[sweep.scale_column("scale_err", k)] == repr(one["error"])
+            assert row[sweep.scale_column("cv2_scale_rep", k)] == repr(one["cv2_repeatability"])
+            assert row[sweep.scale_column("cv2_scale_err", k)] == repr(one["cv2_error"])
+        assert float(row["scale_err_mean"]) == pytest.approx(
+            np.mean([one["error"] for one in protocol]), abs=1e-12)
         assert row["error"] == ""
     # 45-degree bins against a 20-degree turn: most descriptors are steered the wrong way.
     assert float(table[0]["rot_err_20"]) > float(table[1]["rot_err_20"]) + 0.2
     assert_png(out / "error_vs_bins.png")
+    assert_png(out / "scale.png")
+    doc = json.loads((out / "sweep.json").read_text())
+    assert doc["parameters"]["scales"] == list(sweep.DEFAULT_SCALES)
+    assert doc["units"]["scale_err_0.5"] == doc["units"]["cv2_scale_rep_mean"] == "fraction"
+    # Both columns of one scale are the same for the two bin counts on cv2.ORB's side only.
+    assert table[0]["cv2_scale_err_2"] == table[1]["cv2_scale_err_2"]
 
 
 def test_evaluate_point_takes_the_resources_of_the_synthesis_report(monkeypatch):
