@@ -8,9 +8,11 @@ The report puts Table III of "HcveAcc: A High-Performance and Energy-Efficient A
 Tracking Task in VSLAM System" (matching error against angle discretisation) beside orbacc's
 figures on the same protocol (:func:`orbacc.model.metrics.rotation_error`, defined in
 ``docs/spec.md``), the floating-point reference's row (computed here with the same metrics),
-a table of every metric of every point, the resources of every point against those of "A
-High-Performance ORB Feature Extraction Accelerator for SLAM" (Chen and Wang), the Pareto front
-and the configuration it recommends (rule below). Every table shows every varied field as a
+a table of every metric of every point, the scale protocol (repeatability and matching error
+against the scale of the copy, each point beside ``cv2.ORB`` at the same levels;
+:func:`orbacc.model.metrics.scale_protocol`) when the sweep ran it, the resources of every
+point against those of "A High-Performance ORB Feature Extraction Accelerator for SLAM" (Chen
+and Wang), the Pareto front and the configuration it recommends (rule below). Every table shows every varied field as a
 column, in ``--vary`` order, and the rows in the sweep's order. Papers are cited by title; they
 are listed in ``docs/bibliography.md``. With ``--ecp5`` the recommended configuration is also
 placed and routed on an LFE5UM-85F for its Fmax (``orbacc.sim.synth``, cached).
@@ -50,7 +52,7 @@ CHEN_WANG_RESOURCES = {"lut": 35059, "ff": 28214, "dsp": 1, "bram_bits": 2.1e6}
 SLACK = 0.01
 
 #: Plots of the sweep folder shown in the report (besides ``metrics_vs_<field>.png``).
-PLOTS = ("error_vs_bins.png", "pareto.png")
+PLOTS = ("error_vs_bins.png", "scale.png", "pareto.png")
 
 
 def pct(x):
@@ -207,7 +209,9 @@ _METRICS_TABLE = (("rot_err_mean", "rotation error, detected again", pct),
                   ("repeatability", "repeatability", pct),
                   ("ref_mean_hamming", "bits to the float reference", sig),
                   ("ref_angle_within_half_bin", "angle within half a bin", pct),
-                  ("keypoints", "keypoints per image", lambda x: num(x)))
+                  ("keypoints", "keypoints per image", lambda x: num(x)),
+                  ("scale_err_mean", "scale error (mean over the scales)", pct),
+                  ("cv2_scale_err_mean", "cv2.ORB scale error, same levels", pct))
 
 
 def _table(header, lines):
@@ -229,6 +233,46 @@ def _copy_plots(sweep_dir, figures, names):
         if stale.name not in shown and stale.exists():
             stale.unlink()
     return shown
+
+
+def _scales_option(parameters):
+    """The ``--scales`` option of the sweep's command, empty when it ran the defaults (or
+    predates the option)."""
+    if "scales" not in parameters:
+        return ""
+    scales = [float(k) for k in parameters["scales"] or ()]
+    if not scales:
+        return " --scales none"
+    if tuple(scales) == tuple(sweep.DEFAULT_SCALES):
+        return ""
+    return " --scales " + " ".join(f"{k:g}" for k in scales)
+
+
+def _scale_section(rows, varied, scales, shown):
+    """The section of the scale protocol: per point and scale, orbacc against cv2.ORB."""
+    if not scales or not any(r.get("scale_err_mean") is not None for r in rows):
+        return []
+    col = sweep.scale_column
+    cols = varied + ([] if "levels" in varied else ["levels"])
+    out = ["## Scale protocol", "",
+           "The photograph against copies of itself scaled by k about the centre and fitted to "
+           "the frame (cropped when k > 1, centred on black when k < 1), keypoints at level-0 "
+           "scale, the 500 strongest in the shared region of each image, 3 px in pixels of the "
+           "smaller copy (`orbacc.model.metrics.scale_protocol`). *Repeatability*: fraction "
+           "of the photograph's keypoints with a keypoint of the copy at their scaled position; "
+           "*matching error*: fraction of nearest-Hamming matches farther than that. Each cell "
+           "is orbacc / `cv2.ORB` with the same `levels` and `scale_factor` on the same images "
+           "(its own keypoints, every one it finds, its Harris ranking).", ""]
+    for measure, title in (("scale_err", "Matching error"), ("scale_rep", "Repeatability")):
+        out += [f"{title} (orbacc / cv2.ORB):", ""]
+        out += _table([*cols, *(f"k={k:g}" for k in scales), "mean"],
+                      [[_cell(r.get(c)) for c in cols]
+                       + [f"{pct(r.get(col(measure, k)))} / {pct(r.get(col('cv2_' + measure, k)))}"
+                          for k in [*scales, "mean"]] for r in rows])
+        out.append("")
+    if "scale.png" in shown:
+        out += ["![scale protocol](results/scale.png)", ""]
+    return out
 
 
 def write_report(sweep_dir, output, *, ecp5=False, command=None):
@@ -259,7 +303,8 @@ def write_report(sweep_dir, output, *, ecp5=False, command=None):
         f"--vary {n}={','.join(_cell(x) for x in vs)}" for n, vs in p["vary"])
         + (f" --synth {target}" if target else "")
         + " --images " + " ".join(p["images"])
-        + " --thetas " + " ".join(f"{t:g}" for t in thetas) + f" -o {sweep_dir}"
+        + " --thetas " + " ".join(f"{t:g}" for t in thetas)
+        + _scales_option(p) + f" -o {sweep_dir}"
         + f" --report {output}")
     versions = doc.get("versions") or {}
     out = ["# Results: accuracy against cost", "",
@@ -327,6 +372,8 @@ def write_report(sweep_dir, output, *, ecp5=False, command=None):
     for n in varied:
         if f"metrics_vs_{n}.png" in shown:
             out += [f"![metrics against {n}](results/metrics_vs_{n}.png)", ""]
+
+    out += _scale_section(rows, varied, [float(k) for k in p.get("scales") or ()], shown)
 
     out += ["## Resources", ""]
     if target is None:

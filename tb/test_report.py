@@ -122,3 +122,48 @@ def test_report_tables_show_every_varied_field(tmp_path):
     assert "(bibliography.md)" in text and "spec.md#metrics" in text
     lowered = text.lower()
     assert "seed" not in lowered and "issue" not in lowered and "session" not in lowered
+
+
+def _scale_row(levels, model, opencv, scales=(0.5, 2.0)):
+    """A row whose scale-protocol cells are ``model`` / ``opencv`` (errors; repeatability is
+    1 - error) at every scale."""
+    row = _row(32, 30000 + levels, 0.05, 0.2, levels=levels)
+    for k in scales:
+        row[sweep.scale_column("scale_err", k)] = model
+        row[sweep.scale_column("cv2_scale_err", k)] = opencv
+        row[sweep.scale_column("scale_rep", k)] = 1 - model
+        row[sweep.scale_column("cv2_scale_rep", k)] = 1 - opencv
+    for m in sweep.SCALE_MEASURES:
+        row[sweep.scale_column(m, "mean")] = row[sweep.scale_column(m, scales[0])]
+    return row
+
+
+def test_report_scale_protocol_section(tmp_path):
+    rows = [_scale_row(1, 0.9, 0.875), _scale_row(4, 0.25, 0.2)]
+    d = _sweep_dir(tmp_path, rows, vary=[["levels", [1, 4]]])
+    doc = json.loads((d / "sweep.json").read_text())
+    doc["parameters"]["scales"] = [0.5, 2.0]
+    (d / "sweep.json").write_text(json.dumps(doc))
+    (d / "scale.png").write_bytes(b"\x89PNG\r\n\x1a\nfake")
+    text = report.write_report(d, tmp_path / "docs" / "results.md").read_text()
+    section = text.split("## Scale protocol")[1].split("## Resources")[0]
+    assert "| levels | k=0.5 | k=2 | mean |" in section
+    assert "| 1 | 90.0 % / 87.5 % | 90.0 % / 87.5 % | 90.0 % / 87.5 % |" in section
+    assert "| 4 | 75.0 % / 80.0 % | 75.0 % / 80.0 % | 75.0 % / 80.0 % |" in section  # repeat.
+    assert "![scale protocol](results/scale.png)" in section
+    assert (tmp_path / "docs" / "results" / "scale.png").exists()
+    assert "--scales 0.5 2 -o" in text             # not the default list: in the command
+    every = text.split("## Every metric")[1].split("## Scale protocol")[0]
+    assert "| scale error (mean over the scales) | cv2.ORB scale error, same levels |" in every
+    # The default scales leave the command as it was; a sweep without them has no section.
+    doc["parameters"]["scales"] = list(sweep.DEFAULT_SCALES)
+    (d / "sweep.json").write_text(json.dumps(doc))
+    assert "--scales" not in report.write_report(d, tmp_path / "r.md").read_text()
+    doc["parameters"]["scales"] = []
+    (d / "sweep.json").write_text(json.dumps(doc))
+    text = report.write_report(d, tmp_path / "r.md").read_text()
+    assert "--scales none" in text
+    rows = [_row(18, 30000, 0.10, 0.21), _row(32, 31000, 0.04, 0.18)]
+    (tmp_path / "old").mkdir()          # a sweep.json from before the scale protocol
+    text = report.write_report(_sweep_dir(tmp_path / "old", rows), tmp_path / "r.md").read_text()
+    assert "## Scale protocol" not in text and "--scales" not in text
