@@ -22,8 +22,6 @@ raises.
 import argparse
 import dataclasses
 import json
-import os
-import secrets
 import sys
 import time
 from collections.abc import Callable
@@ -37,6 +35,7 @@ from orbacc.model import extract as model_extract
 from orbacc.model import reference
 
 from .build import check_buildable
+from .files import write_atomic
 from .images import SKIMAGE_NAMES, ImageError, load_image
 
 __all__ = ["main", "build_parser", "Backend", "BACKENDS", "register_backend", "UsageError",
@@ -503,14 +502,10 @@ def _prepare_output(path):
 
 
 def _write_atomic(path, data):
-    """Write bytes to ``path`` through a temporary file in the same directory."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    """:func:`orbacc.sim.files.write_atomic`, a failure as one :class:`UsageError` line."""
     try:
-        with open(tmp, "xb") as f:
-            f.write(data)
-        os.replace(tmp, path)
+        write_atomic(path, data)
     except OSError as e:
-        tmp.unlink(missing_ok=True)
         raise UsageError(f"cannot write {str(path)!r}: {e.strerror or e}") from None
 
 

@@ -90,6 +90,7 @@ from orbacc.model import ORB, ConfigError, matching
 from orbacc.model.distribution import top_k
 from orbacc.model.orb import keypoints_from_features, subset
 
+from .files import write_atomic
 from .images import load_image
 from .sweep import fit_image
 
@@ -896,14 +897,7 @@ def _write_csv(path, rows):
     w.writerow(columns)
     for r in rows:
         w.writerow([_cell(r.get(c)) for c in columns])
-    _write_atomic(path, buf.getvalue().encode())
-
-
-def _write_atomic(path, data):
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+    write_atomic(path, buf.getvalue().encode())
 
 
 def _json_safe(v):
@@ -931,7 +925,7 @@ def _figure(ncols=1, width=7.0, height=4.5, nrows=1):
 def _save(fig, path):
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)
-    _write_atomic(path, buf.getvalue())
+    write_atomic(path, buf.getvalue())
 
 
 _STYLE = {"orbacc": ("C0", "-"), "orbacc-bins8": ("C0", ":"), "orbacc-bins64": ("C0", "--"),
@@ -1041,7 +1035,7 @@ def write_outputs(doc, out_dir):
     _write_csv(out_dir / "pairs.csv", doc["pairs"])
     _write_csv(out_dir / "vo.csv", doc["vo"])
     _write_csv(out_dir / "summary.csv", doc["summary"])
-    _write_atomic(out_dir / "eval.json",
+    write_atomic(out_dir / "eval.json",
                   (json.dumps(_json_safe(doc), indent=1, sort_keys=True) + "\n").encode())
     plots = _plots(doc, out_dir)
     return [out_dir / n for n in ("pairs.csv", "vo.csv", "summary.csv", "eval.json")] + \
@@ -1072,7 +1066,7 @@ def write_report(doc, out_dir, output, command):
     by = {r["method"]: r for r in doc["summary"]}
     labels = p["labels"]
     text = _report_text(doc, by, labels, p, command)
-    _write_atomic(output, text.encode())
+    write_atomic(output, text.encode())
     return output
 
 

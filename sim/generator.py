@@ -6,35 +6,23 @@ names, a prefix and lint-clean Verilog, and extends :func:`manifest`.
 """
 
 import json
-import re
 from pathlib import Path
 
 from orbacc.hw.top import OrbTop, timing
 from orbacc.model import cycles, records
 
 from . import verilog
+from .ports import read_ports
 
 __all__ = ["TOP_NAME", "verilog_text", "manifest", "write_core"]
 
 TOP_NAME = "orbacc_top"
+_DIRECTIONS = {"input": "in", "output": "out", "inout": "inout"}
 
 
 def verilog_text(config):
     """Return the Verilog of the core (no source locations, so the text is reproducible)."""
     return verilog.convert(OrbTop(config), TOP_NAME)
-
-
-_PORT = re.compile(r"^\s*(input|output)\s+(?:wire\s+|reg\s+)?(?:\[(\d+):0\]\s*)?(\S+?)\s*;",
-                   re.MULTILINE)
-
-
-def _ports(text, top=TOP_NAME):
-    """Ports of the top module, read from its Verilog declarations."""
-    body = text[text.index(f"module {top}("):]
-    body = body[:body.index("endmodule")]
-    return [{"name": name, "direction": "in" if d == "input" else "out",
-             "width": int(msb) + 1 if msb else 1}
-            for d, msb, name in _PORT.findall(body)]
 
 
 def manifest(config, text, *, top=TOP_NAME):
@@ -44,7 +32,8 @@ def manifest(config, text, *, top=TOP_NAME):
     return {
         "top": top,
         "config": config.to_dict(),
-        "ports": _ports(text, top),
+        "ports": [{"name": p.name, "direction": _DIRECTIONS[p.direction], "width": p.width}
+                  for p in read_ports(text, top)],
         "clock": {"name": "clk", "edge": "rising"},
         "reset": {"name": "rst", "polarity": "high", "kind": "synchronous"},
         "input": {"interface": "AXI4-Stream", "prefix": "s_axis__", "tdata_bits": 8,

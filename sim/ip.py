@@ -58,6 +58,7 @@ import re
 
 from . import verilog
 from .build import check_buildable
+from .files import sha256, write_if_changed
 
 __all__ = ["MEMORY_STYLES", "IpError", "Memory", "CleanVerilog", "clean_verilog", "check_name",
            "IpFolder", "write_ip", "RESET_POLICY", "THRESHOLD_POLICY", "KEYPOINT_MEANINGS",
@@ -1338,7 +1339,6 @@ def write_ip(config, out_dir, *, name="orbacc", memories="inferred", initial_val
     OSError
         If the folder cannot be written.
     """
-    import hashlib
     from pathlib import Path
 
     from . import generator
@@ -1394,13 +1394,13 @@ def write_ip(config, out_dir, *, name="orbacc", memories="inferred", initial_val
                   "yosys": clean.preamble.strip("/* ").rstrip(" */")},
         "verilog": verilog_files,
         "lint": f"verilator --lint-only -Wall {waivers} -F {name}.f --top-module {clean.top}",
-        "files": {f: {"sha256": hashlib.sha256(t.encode()).hexdigest(), "bytes": len(t.encode())}
+        "files": {f: {"sha256": sha256(t), "bytes": len(t.encode())}
                   for f, t in sorted(texts.items())},
     })
     texts["manifest.json"] = json.dumps(manifest, indent=1, sort_keys=True) + "\n"
     for f, t in texts.items():
         (folder / f).parent.mkdir(parents=True, exist_ok=True)
-        verilog.write_if_changed(folder / f, t)
+        write_if_changed(folder / f, t)
     paths = {f: folder / f for f in texts}
     return IpFolder(folder=folder, top=clean.top, verilog=tuple(paths[f] for f in verilog_files),
                     waivers=paths[waivers], filelist=paths[f"{name}.f"],

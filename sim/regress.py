@@ -34,7 +34,6 @@ naming the first differing frame, record and fields), when the core stops or an 
 """
 
 import dataclasses
-import hashlib
 import json
 import sys
 import threading
@@ -47,6 +46,7 @@ import numpy as np
 from orbacc.model import ConfigError, OrbConfig
 
 from .build import check_buildable
+from .files import digest, file_sha256, write_if_changed
 
 __all__ = ["RegressError", "Mismatch", "RegressResult", "default_frames", "load_frames",
            "prepare_ip", "regress", "write_junit", "add_arguments", "run", "DEFAULT_IMAGES"]
@@ -190,14 +190,6 @@ def load_frames(specs, config, count=None, note=None):
 
 # -- the core ---------------------------------------------------------------------------------
 
-def _content_key(sim, waves, top, files):
-    digest = hashlib.sha256(f"{sim}\n{int(waves)}\n{top}\n".encode())
-    for path in files:
-        digest.update(Path(path).name.encode())
-        digest.update(Path(path).read_bytes())
-    return digest.hexdigest()[:16]
-
-
 def prepare_ip(config=None, sim="verilator", *, ip_dir=None, waves=False, note=None):
     """The Verilog to simulate and its build folder.
 
@@ -218,7 +210,6 @@ def prepare_ip(config=None, sim="verilator", *, ip_dir=None, waves=False, note=N
         If ``ip_dir`` is not an IP folder of ``orbacc generate``.
     """
     from . import backends
-    from .verilog import write_if_changed
 
     started = time.perf_counter()
     if ip_dir is not None:
@@ -236,7 +227,7 @@ def prepare_ip(config=None, sim="verilator", *, ip_dir=None, waves=False, note=N
                 raise RegressError(f"{ip_dir}: {f.name} of the manifest is missing")
         for name, entry in manifest.get("files", {}).items():
             path = ip_dir / name
-            if path.is_file() and hashlib.sha256(path.read_bytes()).hexdigest() != entry["sha256"]:
+            if path.is_file() and file_sha256(path) != entry["sha256"]:
                 if note:
                     note(f"{path} differs from the manifest (edited after generation); "
                          f"simulating it as it is")
@@ -244,9 +235,7 @@ def prepare_ip(config=None, sim="verilator", *, ip_dir=None, waves=False, note=N
     else:
         from . import ip
 
-        stamp = hashlib.sha256((backends._design_stamp(config)
-                                + hashlib.sha256(Path(ip.__file__).read_bytes()).hexdigest())
-                               .encode()).hexdigest()
+        stamp = backends._design_stamp(config)
         src = backends.cache_root() / f"ip-src-{stamp[:16]}"
         done = src / "design.stamp"
         if not (done.is_file() and done.read_text() == stamp):
@@ -258,7 +247,7 @@ def prepare_ip(config=None, sim="verilator", *, ip_dir=None, waves=False, note=N
         top, files = manifest["top"], [src / f for f in manifest["verilog"]]
         waivers = src / f"{manifest['name']}_waivers.vlt"
         generated = time.perf_counter() - started
-    key = _content_key(sim, waves, top, [*files, waivers])
+    key = digest(sim, str(int(waves)), top, files=[*files, waivers])[:16]
     build_dir = backends.cache_root() / f"ip-{sim}{'-waves' if waves else ''}-{key}"
     # The build compiles copies in its own folder: the same Verilog from another folder is the
     # same build (Verilator would otherwise redo it for the new paths).

@@ -83,7 +83,6 @@ overwrites. Files are written through a temporary file and ``os.replace``, so pa
 workers never see half a file; an unreadable or foreign file is ignored and rewritten.
 """
 
-import hashlib
 import importlib.metadata
 import json
 import os
@@ -97,7 +96,8 @@ from pathlib import Path
 
 from .backends import TOPLEVEL, _design_stamp, cache_root
 from .build import check_buildable
-from .verilog import write_if_changed
+from .files import sha256, write_if_changed
+from .ports import read_ports
 
 __all__ = ["TARGETS", "DEVICES", "ECP5_FREQ_MHZ", "SEED", "CACHE_VERSION", "SynthError",
            "synthesize", "synthesize_verilog", "summary", "yosys_script", "nextpnr_args",
@@ -167,26 +167,6 @@ def nextpnr_args():
             "--json", "netlist.json", "--report", "report.json", "-q", "-l", "nextpnr.log"]
 
 
-_MODULE = r"^module {name}\((?P<ports>[^)]*)\);\n(?P<body>.*?)^endmodule"
-_PORT = re.compile(r"^\s*(input|output)\s+(?:signed\s+)?(?:\[(\d+):(\d+)\]\s+)?(\S+)\s*;",
-                   re.MULTILINE)
-
-
-def _ports(text, top):
-    """The ports of module ``top`` in Verilog ``text`` as written by Yosys's ``write_verilog``
-    (Amaranth's output): a list of ``(direction, width, name)``."""
-    match = re.search(_MODULE.format(name=re.escape(top)), text, re.MULTILINE | re.DOTALL)
-    if match is None:
-        raise ValueError(f"module {top!r} is not in the Verilog text")
-    found = {name: (direction, abs(int(hi or 0) - int(lo or 0)) + 1)
-             for direction, hi, lo, name in _PORT.findall(match.group("body"))}
-    order = [p.strip() for p in match.group("ports").split(",") if p.strip()]
-    missing = [p for p in order if p not in found]
-    if missing:
-        raise ValueError(f"module {top!r}: no declaration for port {missing[0]!r}")
-    return [(found[p][0], found[p][1], p) for p in order]
-
-
 def harness_verilog(text, top):
     """The timing harness of module ``top`` (in Verilog ``text``): module :data:`HARNESS`.
 
@@ -203,7 +183,7 @@ def harness_verilog(text, top):
     ValueError
         If ``top`` is not in ``text``, or has no output.
     """
-    ports = _ports(text, top)
+    ports = [(p.direction, p.width, p.name) for p in read_ports(text, top)]
     ins = [(w, n) for d, w, n in ports if d == "input" and n not in ("clk", "rst")]
     outs = [(w, n) for d, w, n in ports if d == "output"]
     if not outs:
@@ -599,7 +579,7 @@ def _key(target, design, top, pnr):
                 "harness": harness_verilog(_HARNESS_SAMPLE, "sample") if target == "ecp5"
                 else None,
                 "nextpnr": nextpnr_args() if pnr else None}
-    return hashlib.sha256(json.dumps(material, sort_keys=True).encode()).hexdigest()
+    return sha256(json.dumps(material, sort_keys=True))
 
 
 def _cache_path(cache_dir, target, key):
@@ -684,7 +664,7 @@ def synthesize_verilog(text, top, target, *, cache_dir=None, force=False, log=No
         text = text()
         stage_seconds["generate"] = round(time.perf_counter() - t0, 2)
     design = _design if _design is not None else (
-        "verilog:" + hashlib.sha256(text.encode()).hexdigest())
+        "verilog:" + sha256(text))
     pnr = bool(pnr) and target == "ecp5"
     key = _key(target, design, top, pnr)
     path = _cache_path(cache_dir, target, key)

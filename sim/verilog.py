@@ -18,16 +18,16 @@ handle access, so one 128-bit write is cheaper than sixteen 8-bit ones, and by d
 stay whole.
 """
 
-import os
 import re
-import secrets
 from pathlib import Path
 
 from amaranth.back import verilog
 from amaranth.hdl import Module, Value
 from amaranth.lib import data, wiring
 
-__all__ = ["convert", "generate", "write_if_changed", "FlatPorts", "port_name", "escaped_ports", "SV_KEYWORDS"]
+from .files import write_if_changed
+
+__all__ = ["convert", "generate", "FlatPorts", "port_name", "SV_KEYWORDS"]
 
 #: Reserved words of IEEE 1800-2017 (Annex B), a superset of those of Verilog-2005.
 SV_KEYWORDS = frozenset("""
@@ -78,9 +78,6 @@ def convert(component, name):
     return _TRIGGER.sub(r"\1reg \2;\n\1initial \2 = 1'h0;", text)
 
 
-_MODULE_HEADER = re.compile(r"^module\s+(\S+)\s*\(([^)]*)\);", re.MULTILINE)
-
-
 def generate(component, name, path):
     """Write the Verilog of ``component`` as module ``name`` to the file ``path``.
 
@@ -105,47 +102,6 @@ def generate(component, name, path):
     path.parent.mkdir(parents=True, exist_ok=True)
     write_if_changed(path, text)
     return path
-
-
-def write_if_changed(path, text):
-    """Write ``text`` to ``path`` unless it already holds it (build caches stay valid)."""
-    path = Path(path)
-    try:
-        if path.read_text() == text:
-            return
-    except FileNotFoundError:
-        pass
-    # Write and rename, so that a reader (another pytest-xdist worker) never sees half a file;
-    # open() rather than mkstemp() keeps the permissions of an ordinary file (umask).
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
-def escaped_ports(text, module=None):
-    """Return the escaped port names (``\\name``) of a module in Verilog text.
-
-    Parameters
-    ----------
-    text : str
-        Verilog as written by :func:`generate`.
-    module : str or None
-        Module to look at; the first module when None.
-
-    Returns
-    -------
-    list of str
-        The escaped names, without the backslash, in port order.
-    """
-    for match in _MODULE_HEADER.finditer(text):
-        if module is None or match.group(1) == module:
-            ports = [p.strip() for p in match.group(2).split(",")]
-            return [p[1:] for p in ports if p.startswith("\\")]
-    raise ValueError(f"Module {module!r} is not in the text")
 
 
 def port_name(path):

@@ -18,7 +18,7 @@ import pytest
 import skimage.data
 
 from orbacc.model import OrbConfig, extract
-from orbacc.sim import cli
+from orbacc.sim import cli, files
 from orbacc.sim.images import SKIMAGE_NAMES, ImageError, load_image
 
 SIZE = ["--set", "width=512", "height=512"]
@@ -396,7 +396,7 @@ def test_unwritable_output(tmp_path, capsys, monkeypatch):
     def refuse(src, dst):
         raise PermissionError(13, "Permission denied")
 
-    monkeypatch.setattr(cli.os, "replace", refuse)
+    monkeypatch.setattr(files.os, "replace", refuse)
     out = tmp_path / "out.json"
     status, _, err = run(capsys, "detect", "skimage:camera", "--backend", "model", *SIZE,
                          "--json", out)
