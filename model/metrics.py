@@ -57,6 +57,13 @@ def _positive_number(name, value, unit):
     return v
 
 
+def _positive_scale(value):
+    what = "a positive finite number"
+    if _finite_number("scale", value, what) <= 0:
+        raise ValueError(f"scale must be {what}, not {value!r}")
+    return float(value)
+
+
 def _integer(name, value, lo, what):
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < lo:
         raise ValueError(f"{name} must be {what}, not {value!r}")
@@ -682,7 +689,7 @@ def _scales(scales):
     if not items:
         raise ValueError(f"scales must be a non-empty sequence of positive numbers, not "
                          f"{scales!r}")
-    return tuple(_positive_number("scale", k, "a positive finite number") for k in items)
+    return tuple(_positive_scale(k) for k in items)
 
 
 def scale_homography(k, width, height):
@@ -699,7 +706,7 @@ def scale_homography(k, width, height):
     ``k`` up to the rounding of the size; the offsets round to whole pixels, so the centre moves
     by at most half a pixel.
     """
-    k = _positive_number("scale", k, "a positive finite number")
+    k = _positive_scale(k)
     out = []
     for n in (width, height):
         m = max(1, round(k * n))
@@ -730,7 +737,7 @@ def scale(image, k):
     (numpy.ndarray, numpy.ndarray)
         The scaled copy (same shape and dtype) and its 3x3 homography (float64).
     """
-    k = _positive_number("scale", k, "a positive finite number")
+    k = _positive_scale(k)
     img = np.asarray(image)
     if img.ndim != 2:
         raise ValueError(f"image must be 2-D (grey), not {img.ndim}-D with shape {img.shape}")

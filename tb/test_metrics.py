@@ -11,6 +11,9 @@
   with OpenCV's float blur (reference, or the model's LUT on the float blur); OpenCV's border
   drops counted.
 * ``reference_agreement``: shared detection (precision = recall = 1) and the CORDIC's bound.
+* Several pyramid levels (camera fitted to 256 x 192, 4 levels): rotation error, descriptor-only
+  error, repeatability, the comparison with ``cv2.ORB`` and the reference agreement compare
+  positions at level-0 scale; reading level coordinates as level 0 is measurably worse.
 * Argument validation messages.
 
 Photograph: the 256 x 256 crop rows 0..255, columns 128..383 of scikit-image's astronaut (grey).
@@ -406,6 +409,65 @@ def test_reference_agreement_set_ratios_by_hand():
 def test_reference_agreement_needs_an_exact_config():
     with pytest.raises(ValueError, match="gaussian='float' is for the floating-point reference"):
         metrics.reference_agreement(photo(), cfg(gaussian="float"))
+
+
+# -- several pyramid levels: positions at level-0 scale -----------------------------------------
+
+def pyramid_photo():
+    """The camera fitted to 256 x 192, for 4 levels (sizes 256x192 down to 148x111)."""
+    from orbacc.sim.sweep import fit_image
+    return fit_image(load_image("skimage:camera")[0], 256, 192)
+
+
+def levels_cfg(levels):
+    return OrbConfig(width=256, height=192, levels=levels)
+
+
+def without_levels(image, config):
+    """The model's records with the level dropped: level coordinates read as level 0."""
+    f = pipeline.extract(image, config)
+    return SimpleNamespace(x=f.x, y=f.y, score=f.score, descriptors=f.descriptors)
+
+
+def test_rotation_error_with_levels_compares_level0_positions():
+    img, config = pyramid_photo(), levels_cfg(4)
+    f = pipeline.extract(img, config)
+    assert set(f.level.tolist()) == {0, 1, 2, 3}
+    r = metrics.rotation_error(img, config, 0)
+    assert (r["total"], r["correct"], r["error"]) == (500, 500, 0.0)
+    r = metrics.rotation_error(img, config, 10)
+    wrong = metrics.rotation_error(img, config, 10, extract=without_levels)
+    # Level coordinates taken as level-0 ones put most keypoints of levels >= 1 far from their
+    # rotated image: over half the matches count as wrong.
+    assert r["repeated"] > 0.9 * r["total"] and r["error"] < 0.2, r
+    assert wrong["error"] > 0.5 > r["error"] + 0.3, wrong
+    # One level is unchanged by the level mapping.
+    one = levels_cfg(1)
+    assert metrics.rotation_error(img, one, 10) == metrics.rotation_error(
+        img, one, 10, extract=without_levels)
+
+
+def test_descriptor_rotation_error_with_levels_describes_on_the_rotated_pyramid():
+    img, config = pyramid_photo(), levels_cfg(4)
+    r = metrics.descriptor_rotation_error(img, config, 0)
+    assert (r["total"], r["error"], r["mean_distance"]) == (500, 0.0, 0.0)
+    r = metrics.descriptor_rotation_error(img, config, 10)
+    assert r["total"] == 500 and r["error"] < 0.1, r
+
+
+def test_repeatability_descriptors_and_reference_with_levels():
+    img, config = pyramid_photo(), levels_cfg(4)
+    assert metrics.repeatability(img, config, np.eye(3)) == 1.0
+    assert metrics.repeatability(img, config) > metrics.repeatability(
+        img, config, extract=without_levels) + 0.03
+    # cv2.ORB.compute on its own level images (octave = level, pt at level-0 scale) gives the
+    # model's descriptors up to the blur's rounding, as on one level.
+    c = metrics.descriptor_comparison(img, config)
+    assert c["count"] == len(pipeline.extract(img, config)) and c["dropped"] == 0
+    assert c["mean"] < 1.0 and c["identical"] > 0.5
+    a = metrics.reference_agreement(img, config)
+    assert a["precision"] == a["recall"] == 1.0 and a["angle_within_tolerance"] == 1.0
+    assert a["model"] == a["common"] > 700
 
 
 # -- argument validation -------------------------------------------------------------------------
