@@ -43,11 +43,40 @@ def test_sweep_of_the_gaussian_q_plots_the_descriptor_distance(tmp_path, capsys)
     assert "error_vs_bins.png skipped: angle_bins is not varied" in err
 
 
+def test_sweep_scales_columns_and_none(tmp_path, capsys):
+    """--scales picks the scale protocol's factors; --scales none leaves it out."""
+    out = tmp_path / "s"
+    assert main(["sweep", "--vary", "levels=1,2", "--images", "skimage:camera", "--thetas", "10",
+                 "--scales", "0.7", "1.4", "--workers", "1", "--no-progress", *SMALL,
+                 "-o", str(out)]) == 0
+    with (out / "sweep.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    for r in rows:
+        for c in ("scale_err_0.7", "cv2_scale_err_1.4", "scale_rep_mean", "cv2_scale_rep_0.7"):
+            assert 0.0 <= float(r[c]) <= 1.0, (c, r[c])
+        assert "scale_err_0.5" not in r
+    assert (out / "scale.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "scale_err_mean" in capsys.readouterr().out
+    none = tmp_path / "n"
+    assert main(["sweep", "--vary", "angle_bins=8,16", "--images", "skimage:camera",
+                 "--thetas", "10", "--scales", "none", "--workers", "1", "--no-progress",
+                 *SMALL, "-o", str(none)]) == 0
+    with (none / "sweep.csv").open() as f:
+        header = next(csv.reader(f))
+    assert not any(c.startswith(("scale_rep", "scale_err", "cv2_")) for c in header)
+    assert not (none / "scale.png").exists()
+    assert "scale.png skipped: no scale protocol (--scales none)" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("command, message", [
     (["sweep", "--vary", "foo=1,2", "-o", "OUT"], "unknown field 'foo'"),
     (["sweep", "--vary", "angle_bins=8,1000", "-o", "OUT"], "angle_bins must be"),
     (["sweep", "--vary", "angle_bins=8", "--images", "skimage:nope", "-o", "OUT"], "nope"),
     (["synth", "--target", "ecp5", "--set", "gaussian=float"], "floating-point reference"),
+    (["sweep", "--vary", "angle_bins=8", "--scales", "0", "2", "-o", "OUT"],
+     "--scales must be positive finite numbers, not '0'"),
+    (["sweep", "--vary", "angle_bins=8", "--scales", "2", "none", "-o", "OUT"],
+     "--scales must be positive numbers (or none alone), not 'none'"),
 ])
 def test_bad_input_is_one_line(tmp_path, capsys, command, message):
     command = [str(tmp_path / "o") if c == "OUT" else c for c in command]

@@ -379,6 +379,134 @@ def test_bad_input_fails_before_work(tmp_path, calls):
     assert calls() == 0 and not out.exists()
 
 
+# -- the scale protocol's columns --------------------------------------------------------------
+
+
+def fake_evaluate_scales(config, images, thetas, synth, scales):
+    """``fake_evaluate`` plus known scale-protocol columns (error k / levels, cv2 half of it)."""
+    out = fake_evaluate(config, images, thetas, synth)
+    for k in scales:
+        out[sweep.scale_column("scale_err", k)] = k / 4 / config.levels
+        out[sweep.scale_column("cv2_scale_err", k)] = k / 8 / config.levels
+        out[sweep.scale_column("scale_rep", k)] = 1 - k / 4
+        out[sweep.scale_column("cv2_scale_rep", k)] = 1 - k / 8
+    for m in sweep.SCALE_MEASURES:
+        out[sweep.scale_column(m, "mean")] = sum(
+            out[sweep.scale_column(m, k)] for k in scales) / len(scales)
+    return out
+
+
+def test_scale_columns_and_their_order():
+    assert sweep.DEFAULT_SCALES == metrics_default_scales()
+    assert sweep.scale_column("scale_err", 0.7) == "scale_err_0.7"
+    assert sweep.scale_column("cv2_scale_rep", 2) == "cv2_scale_rep_2"
+    assert sweep.scale_column("scale_rep", "mean") == "scale_rep_mean"
+    with pytest.raises(ValueError, match="measure must be one of scale_rep, scale_err, "
+                                         "cv2_scale_rep, cv2_scale_err, not 'rep'"):
+        sweep.scale_column("rep", 2)
+    assert sweep.scale_columns(()) == []
+    assert sweep.scale_columns((0.5, 2)) == [
+        "scale_rep_mean", "scale_err_mean", "cv2_scale_rep_mean", "cv2_scale_err_mean",
+        "scale_rep_0.5", "scale_rep_2", "scale_err_0.5", "scale_err_2",
+        "cv2_scale_rep_0.5", "cv2_scale_rep_2", "cv2_scale_err_0.5", "cv2_scale_err_2"]
+    # After the columns that were there before, which keep their order.
+    before = sweep.metric_columns(THETAS, ())
+    assert sweep.metric_columns(THETAS, (0.5, 2)) == before + sweep.scale_columns((0.5, 2))
+    assert before[-1] == "keypoints"
+    for c in sweep.scale_columns((0.5, 2)):
+        assert sweep.column_unit(c) == "fraction", c
+    # Per-scale columns are drawn in scale.png, their means in metrics_vs_<field>.png.
+    cols = sweep.plot_columns(sweep.metric_columns(THETAS, (0.5, 2)), THETAS, None, (0.5, 2))
+    assert "scale_err_mean" in cols and "cv2_scale_err_mean" in cols
+    assert not any(c.endswith(("_0.5", "_2")) for c in cols)
+
+
+def metrics_default_scales():
+    from orbacc.model import metrics
+    return metrics.DEFAULT_SCALES
+
+
+@pytest.mark.parametrize("scales, message", [
+    ((0.5, 0), "--scales must be positive finite numbers, not 0"),
+    ((-1.0,), r"--scales must be positive finite numbers, not -1\.0"),
+    ((float("nan"),), "--scales must be positive finite numbers, not nan"),
+    (("x",), "--scales must be positive numbers, not 'x'"),
+    ((True,), "--scales must be positive finite numbers, not True"),
+    ((2, 2.0), "--scales: scale 2 is given twice"),
+    ("2", "--scales must be positive numbers, not '2'"),
+])
+def test_check_scales_errors(scales, message):
+    with pytest.raises(ConfigError, match=message):
+        sweep.check_scales(scales)
+
+
+def test_parse_scales():
+    assert sweep.parse_scales(["none"]) == () == sweep.parse_scales(["None"])
+    assert sweep.parse_scales(["0.5", "2"]) == (0.5, 2.0)
+    assert sweep.check_scales(None) == () == sweep.check_scales([])
+    with pytest.raises(ConfigError, match=r"--scales must be positive numbers \(or none "
+                                          r"alone\), not 'none'"):
+        sweep.parse_scales(["0.5", "none"])
+    with pytest.raises(ConfigError, match="--scales must be positive finite numbers, not '0'"):
+        sweep.parse_scales(["0"])
+
+
+def test_run_sweep_with_scales(tmp_path, calls):
+    out = tmp_path / "out"
+    rows = sweep.run_sweep(SMALL, [("levels", [1, 2])], ["skimage:camera"], out, thetas=THETAS,
+                           progress=False, evaluate=fake_evaluate_scales, workers=1,
+                           log=lambda line: None, scales=(0.5, 2.0))
+    assert calls() == 2
+    header = read_csv(out / "sweep.csv")[0]
+    i = header.index("keypoints") if "keypoints" in header else header.index("desc_dist")
+    assert header[i + 1:i + 1 + 12] == sweep.scale_columns((0.5, 2.0))
+    assert rows[1]["scale_err_2"] == 2 / 4 / 2 and rows[1]["cv2_scale_err_mean"] == 1.25 / 8 / 2
+    doc = json.loads((out / "sweep.json").read_text())
+    assert doc["parameters"]["scales"] == [0.5, 2.0]
+    assert doc["units"]["cv2_scale_err_0.5"] == "fraction"
+    assert_png(out / "scale.png")
+    assert (out / "scale.png") in rows.outputs
+    # Other scales are other points; the same ones come from the cache.
+    sweep.run_sweep(SMALL, [("levels", [1, 2])], ["skimage:camera"], out, thetas=THETAS,
+                    progress=False, evaluate=fake_evaluate_scales, workers=1,
+                    log=lambda line: None, scales=(0.5, 2.0))
+    assert calls() == 2
+    sweep.run_sweep(SMALL, [("levels", [1, 2])], ["skimage:camera"], out, thetas=THETAS,
+                    progress=False, evaluate=fake_evaluate_scales, workers=2,
+                    log=lambda line: None, scales=(0.7,))
+    assert calls() == 4
+    # A custom function is not given scales unless asked: fake_evaluate has no such argument.
+    lines = []
+    fake_sweep(tmp_path / "plain", log=lines.append)
+    assert any("scale.png skipped" in line for line in lines)
+    assert not (tmp_path / "plain" / "scale.png").exists()
+    assert json.loads((tmp_path / "plain" / "sweep.json").read_text())["parameters"][
+        "scales"] == []
+
+
+def test_scale_plot_rules():
+    rows = [{"levels": lv, "angle_bins": 32, **{
+        sweep.scale_column(m, k): 0.1 * lv + 0.01 * k for m in sweep.SCALE_MEASURES
+        for k in (0.5, 2.0)}} for lv in (1, 4)]
+    fig, note = sweep.plots.scale_figure(rows, ["levels"], (0.5, 2.0), sweep.scale_column)
+    assert note is None
+    labels = [line.get_label() for line in fig.axes[0].get_lines()
+              if not line.get_label().startswith("_")]
+    assert labels == ["orbacc levels=1", "cv2.ORB, 1 level", "orbacc levels=4",
+                      "cv2.ORB, 4 levels"], labels
+    # Points that differ only where cv2.ORB does not look share one cv2.ORB line.
+    same = [dict(rows[0], angle_bins=b) for b in (8, 32)]
+    fig, _ = sweep.plots.scale_figure(same, ["angle_bins"], (0.5, 2.0), sweep.scale_column)
+    labels = [line.get_label() for line in fig.axes[0].get_lines()
+              if not line.get_label().startswith("_")]
+    assert labels == ["orbacc angle_bins=8", "cv2.ORB, 1 level", "orbacc angle_bins=32"]
+    many = [dict(rows[0], angle_bins=b) for b in range(8, 17)]
+    fig, note = sweep.plots.scale_figure(many, ["angle_bins"], (0.5, 2.0), sweep.scale_column)
+    assert fig is None and "9 points (at most 8 lines)" in note
+    fig, note = sweep.plots.scale_figure([{"levels": 1}], ["levels"], (0.5,), sweep.scale_column)
+    assert fig is None and "no successful point has scale-protocol results" in note
+
+
 # -- CLI glue -------------------------------------------------------------------------------
 
 
@@ -394,6 +522,11 @@ def test_arguments():
     assert args.images == list(sweep.DEFAULT_IMAGES) == ["skimage:astronaut", "skimage:camera"]
     assert args.thetas == list(sweep.DEFAULT_THETAS) == [5, 10, 20, 30, 45]
     assert (args.synth, args.workers, args.dask, args.no_progress) == (None, None, None, False)
+    assert args.scales is None                  # the sweep's default scales
+    assert parser().parse_args(["--vary", "a=1", "-o", "d", "--scales", "none"]).scales == [
+        "none"]
+    assert parser().parse_args(["--vary", "a=1", "-o", "d", "--scales", "0.5", "2"]).scales == [
+        "0.5", "2"]
     args = parser().parse_args(["--vary", "angle_bins=8", "--out", "d", "--images", "a.png",
                                 "skimage:coins", "--thetas", "7", "22.5", "--synth", "ecp5",
                                 "--workers", "3", "--no-progress"])
