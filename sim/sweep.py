@@ -63,10 +63,10 @@ Metrics (the default per-point function :func:`evaluate_point`, from ``orbacc.mo
     The default θ are :data:`DEFAULT_THETAS` = 5, 10, 20, 30, 45 degrees; the default scales
     :data:`DEFAULT_SCALES` = 0.5, 0.7, 0.85, 1.2, 1.4, 2 (``--scales K ...`` to choose others,
     ``--scales none`` to skip the protocol). The scale protocol is on by default because it is
-    cheap: one extraction per scale and image for the model and for ``cv2.ORB``, about a third
-    of a point's metric time at 640x480 (a 640x480 point with the default θ and scales took
-    1.0 s for the other metrics and 0.6 s more for the scales on 2 cores, one level; synthesis,
-    when it runs, takes minutes).
+    cheap: one extraction per scale and image for the model and for ``cv2.ORB``. Measured on a
+    640x480 point with the two default images and θ (2 cores, load average 5): 1.4 s without
+    the scales and 1.9 s with them at one level, 3.1 and 4.4 s at 4 levels, 4.0 and 5.7 s at 8
+    (about 40 % more); synthesis, when it runs, takes minutes per point.
 
     The rotation error of
     binned orientations depends on θ modulo the bin width (a rotation by a whole number of bins
