@@ -58,7 +58,8 @@ Metrics (the default per-point function :func:`evaluate_point`, from ``orbacc.mo
       matches farther than 3 px), and ``cv2_scale_rep_<k>``, ``cv2_scale_err_<k>``, the same
       for ``cv2.ORB`` at the configuration's ``levels`` and ``scale_factor`` on the same
       images; ``<k>`` with ``%g``. ``scale_rep_mean``, ``scale_err_mean``,
-      ``cv2_scale_rep_mean``, ``cv2_scale_err_mean`` are the means over the scales.
+      ``cv2_scale_rep_mean``, ``cv2_scale_err_mean`` are the means over the scales; in the CSV
+      the four means come first, then each measure's per-scale columns (:func:`scale_columns`).
 
     The default θ are :data:`DEFAULT_THETAS` = 5, 10, 20, 30, 45 degrees; the default scales
     :data:`DEFAULT_SCALES` = 0.5, 0.7, 0.85, 1.2, 1.4, 2 (``--scales K ...`` to choose others,
