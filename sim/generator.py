@@ -1,12 +1,10 @@
 """The Verilog of the core for one configuration, as Amaranth writes it, and its manifest.
 
-:func:`verilog_text` is what the simulators and synthesis flows of this package build;
-``orbacc generate`` writes the IP folder of :mod:`orbacc.sim.ip`, the same design with plain
-names, a prefix and lint-clean Verilog, and extends :func:`manifest`.
+:func:`verilog_text` is Amaranth's text of the core; ``orbacc generate`` turns it into the IP
+folder of :mod:`orbacc.sim.ip` (plain names, a prefix, lint-clean Verilog) and extends
+:func:`manifest`, and the simulators build that folder too. Synthesis
+(:mod:`orbacc.sim.synth`) still reads Amaranth's text.
 """
-
-import json
-from pathlib import Path
 
 from orbacc.hw.top import OrbTop, timing
 from orbacc.model import cycles, records
@@ -14,7 +12,7 @@ from orbacc.model import cycles, records
 from . import verilog
 from .ports import read_ports
 
-__all__ = ["TOP_NAME", "verilog_text", "manifest", "write_core"]
+__all__ = ["TOP_NAME", "verilog_text", "manifest"]
 
 TOP_NAME = "orbacc_top"
 _DIRECTIONS = {"input": "in", "output": "out", "inout": "inout"}
@@ -70,14 +68,3 @@ def manifest(config, text, *, top=TOP_NAME):
         },
     }
 
-
-def write_core(config, out_dir):
-    """Write ``orbacc_top.v`` and ``manifest.json`` into ``out_dir``; return their paths."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    text = verilog_text(config)
-    v = out / f"{TOP_NAME}.v"
-    v.write_text(text)
-    mf = out / "manifest.json"
-    mf.write_text(json.dumps(manifest(config, text), indent=1, sort_keys=True) + "\n")
-    return v, mf

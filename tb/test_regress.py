@@ -4,7 +4,7 @@ Default suite, on Verilator with 64 x 64 frames and one build (about a minute co
 content with ``tb/test_ip.py``'s inferred folder): a run of two image files that passes, with
 its progress lines and JUnit XML; the same Verilog regressed from an IP folder whose manifest
 was edited to another configuration, which fails with exit status 1 and one line naming the
-first differing record and field; the wheel holds the cocotb module and waivers a regression
+first differing record and field; the wheel holds the cocotb module and the modules a regression
 needs, and a regression runs from the unpacked wheel; bad input exits with 2 before anything
 is built. Slow: ``--waves`` (a build with tracing), Icarus, backpressure with random gaps.
 """
@@ -100,7 +100,7 @@ def test_regress_reports_the_first_mismatch(tmp_path, images, capsys):
 
 
 def test_wheel_holds_what_regress_needs(tmp_path, images, capsys):
-    """``pip wheel`` packs the cocotb module, the regression, the IP writer and the waivers;
+    """``pip wheel`` packs the cocotb module, the regression, the IP writer and its helpers;
     a regression runs from the unpacked wheel (on the build of the tests above)."""
     _require("verilator")
     # A copy of the sources, so that the build leaves nothing in the checkout.
@@ -122,7 +122,7 @@ def test_wheel_holds_what_regress_needs(tmp_path, images, capsys):
     (wheel,) = (tmp_path / "w").glob("orbacc-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
     for needed in ("orbacc/sim/cocotb_core.py", "orbacc/sim/regress.py", "orbacc/sim/ip.py",
-                   "orbacc/sim/backends.py", "orbacc/sim/runner.py", "orbacc/sim/waivers.vlt",
+                   "orbacc/sim/backends.py", "orbacc/sim/runner.py", "orbacc/sim/files.py",
                    "orbacc/hw/top.py", "orbacc/model/records.py"):
         assert needed in names, needed
     unpacked = tmp_path / "site"
