@@ -2,12 +2,12 @@
 
 :func:`write_ip` writes everything an FPGA or ASIC flow needs to take the core as it is:
 
-``<name>_top.v``
-    The core, module ``<name>_top``; every other module is ``<name>_<path>``, so two
-    configurations with different names coexist in one design.
-``<name>_sram.v``
-    With ``memories="macro"`` only: one module per memory, ``<name>_sram_<path>``, the
-    behavioural model of a simple dual-port SRAM that an ASIC flow replaces by a macro.
+``rtl/<module>.v``
+    The core, one file per module: the top ``<name>_top``, every other module
+    ``<name>_<path>``, so two configurations with different names coexist in one design.
+``sram/<name>_sram_<path>.v``
+    With ``memories="macro"`` only: one module per memory, the behavioural model of a simple
+    dual-port SRAM that an ASIC flow replaces by a macro.
 ``<name>.f``, ``<name>.core``
     A file list and a FuseSoC (CAPI2) core with a ``lint`` target.
 ``<name>_waivers.vlt``
