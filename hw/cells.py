@@ -7,9 +7,10 @@ Three sides, all in raster order:
   band has fewer than ``band_depth`` of them (``k_valid`` tells the top to queue the keypoint
   for description), the rest are counted as overflow.
 * **Records** (``w_*``, one per described keypoint) fill the band buffer bank of their band.
-  Bands are opened and closed by the description row of the next beat (``n_row``): a band is
-  complete when the description has left it, because keypoints are described in raster order.
-  Two banks alternate; opening a band whose bank is still being emitted stalls the pipeline.
+  Bands are opened by the start row of the next beat (``n_row``): keypoints start their
+  description in raster order, so a band whose successor has opened has all its keypoints
+  started, and it closes when the last of their records has come (``closing``). Two banks
+  alternate; opening a band whose bank is still being emitted stalls the pipeline.
 * **Emission** reads a closed band in order and sends the survivors (strong, or their cell has
   no strong candidate) on ``m_axis``; after the last band of a frame, the footer (``tlast``).
 
@@ -46,12 +47,19 @@ class Cells(wiring.Component):
         A candidate (NMS survivor inside the border) this beat.
     k_valid : Out(1)
         The candidate is kept (comb, valid with ``en``).
+    s_valid : In(1)
+        A kept keypoint starts its description this cycle (in the band ``n_row`` opened).
+    d_valid : In(1)
+        A kept keypoint is dropped this cycle (no engine could take it), counted in the footer.
     w_valid, w_x, w_y, w_score, w_bin, w_strong, w_descriptor : In
-        A described keypoint this beat.
+        A described keypoint, in any cycle (whether or not the pipeline advances); records
+        come in the order their keypoints started.
     n_row : In(signed)
-        Description row of the beat that enters the record stage next (may be negative).
+        Description row of the beat that enters the start stage next (may be negative).
     frame_done : In(1)
-        The frame's flush is over: close its last band, then emit its footer.
+        The frame's flush is over: its last band begins closing; its footer follows the band.
+    ending : In(1)
+        The input waits for ``frame_done`` (which needs no band closing).
     errors : In(16)
         Error flags of the frame, read with ``frame_done``.
     stall : Out(1)
@@ -81,8 +89,11 @@ class Cells(wiring.Component):
             "w_bin":        In(c.bin_bits),
             "w_strong":     In(1),
             "w_descriptor": In(256),
+            "s_valid":      In(1),
+            "d_valid":      In(1),
             "n_row":        In(signed(c.y_bits + 2)),
             "frame_done":   In(1),
+            "ending":       In(1),
             "errors":       In(16),
             "stall":        Out(1),
             "m_axis":       Out(axis_signature(records.BEAT_BITS)),
@@ -153,6 +164,12 @@ class Cells(wiring.Component):
         wports = [bank0.write_port(), bank1.write_port()]
         rports = [bank0.read_port(), bank1.read_port()]
 
+        # Keypoints start (``s_valid``) in the band that ``n_row`` opened; their records come
+        # from the engines in start order, later and in any cycle. A band is therefore first
+        # *open* (its keypoints start), then *closing* (its last keypoints are being described:
+        # ``closing_left`` records to come), then closed (queued for emission). The stall rule
+        # keeps at most one band closing: the band after it would open the bank of the band
+        # before it, busy until that one is emitted, and the end of a frame waits for it.
         open_valid = Signal(name="open_valid")
         open_band = Signal(c.y_bits, name="open_band")
         open_bank = Signal(bank_bits, name="open_bank")
@@ -162,9 +179,22 @@ class Cells(wiring.Component):
         n_band = Signal(c.y_bits, name="n_band")
         n_bank = Signal(bank_bits, name="n_bank")
         opening = Signal(name="opening")
+        outstanding = Signal(range(2 * c.engines + 2), name="outstanding")
+        closing = Signal(name="closing")
+        closing_bank = Signal(bank_bits, name="closing_bank")
+        closing_left = Signal.like(outstanding, name="closing_left")
+        closing_count = Signal(range(depth + 1), name="closing_count")
+        closing_last = Signal(name="closing_last")
+        closing_candidates = Signal(32, name="closing_candidates")
+        closing_overflow = Signal(32, name="closing_overflow")
+        closing_errors = Signal(16, name="closing_errors")
+        closing_dropped = Signal(32, name="closing_dropped")
+        dropped = Signal(32, name="dropped")
+        with m.If(self.d_valid):
+            m.d.sync += dropped.eq(dropped + 1)
 
         ev_layout = [("rbank", 1), ("fbank", bank_bits), ("count", (depth).bit_length()),
-                     ("last", 1), ("candidates", 32), ("overflow", 32), ("errors", 16)]
+                     ("last", 1), ("candidates", 32), ("overflow", 32), ("errors", 16), ("dropped", 32)]
         m.submodules.events = events = SyncFIFOBuffered(
             width=sum(w for _, w in ev_layout), depth=_EVENT_DEPTH)
 
@@ -180,32 +210,53 @@ class Cells(wiring.Component):
             n_band.eq(self.n_row[:c.y_bits] >> rows_log),
             n_bank.eq(base + n_band),
             opening.eq(n_valid & (~open_valid | (n_band != open_band))),
-            self.stall.eq((opening & busy.bit_select(n_bank[0], 1)) | ~events.w_rdy),
+            self.stall.eq((opening & busy.bit_select(n_bank[0], 1)) | ~events.w_rdy
+                          | (self.ending & closing)),
         ]
-        wcount_next = Signal.like(wcount, name="wcount_next")
-        m.d.comb += wcount_next.eq(wcount + (self.en & self.w_valid & open_valid))
+        # A record goes to the closing band while it has records to come, else to the open one.
+        to_closing = Signal(name="to_closing")
+        w_open = Signal(name="w_open")
+        m.d.comb += [to_closing.eq(closing & (closing_left != 0)),
+                     w_open.eq(self.w_valid & ~to_closing & open_valid)]
         record = Cat(self.w_descriptor, self.w_x, self.w_y, self.w_score, self.w_bin,
                      self.w_strong)
+        w_bank = Mux(to_closing, closing_bank[0], open_bank[0])
         for i, wp in enumerate(wports):
-            m.d.comb += [wp.addr.eq(wcount), wp.data.eq(record),
-                         wp.en.eq(self.en & self.w_valid & open_valid & (open_bank[0] == i))]
-        m.d.sync += wcount.eq(wcount_next)
+            m.d.comb += [wp.addr.eq(Mux(to_closing, closing_count, wcount)), wp.data.eq(record),
+                         wp.en.eq(self.w_valid & (to_closing | open_valid) & (w_bank == i))]
+        with m.If(w_open):
+            m.d.sync += wcount.eq(wcount + 1)
+        with m.If(self.w_valid & to_closing):
+            m.d.sync += [closing_count.eq(closing_count + 1), closing_left.eq(closing_left - 1)]
+        m.d.sync += outstanding.eq(outstanding + self.s_valid - self.w_valid)
 
+        # The open band begins closing when the next one opens, or at the end of the frame; a
+        # record written in that cycle is its own.
+        begin = Signal(name="begin_closing")
+        m.d.comb += begin.eq(open_valid & ((self.en & opening) | self.frame_done))
+        with m.If(begin):
+            m.d.sync += [closing.eq(1), closing_bank.eq(open_bank),
+                         closing_left.eq(outstanding - self.w_valid),
+                         closing_count.eq(wcount + w_open), closing_last.eq(self.frame_done),
+                         closing_candidates.eq(candidates), closing_overflow.eq(overflow),
+                         closing_errors.eq(self.errors), closing_dropped.eq(dropped)]
         close = Signal(name="close")
-        m.d.comb += close.eq((self.en & opening & open_valid) | (self.frame_done & open_valid))
+        m.d.comb += close.eq(closing & (closing_left == 0) & events.w_rdy)
         m.d.comb += [
             events.w_en.eq(close),
-            # A record written in the closing beat belongs to the closing band.
-            events.w_data.eq(event(rbank=open_bank, fbank=open_bank, count=wcount_next,
-                                   last=self.frame_done, candidates=candidates,
-                                   overflow=overflow, errors=self.errors)),
+            events.w_data.eq(event(rbank=closing_bank, fbank=closing_bank, count=closing_count,
+                                   last=closing_last, candidates=closing_candidates,
+                                   overflow=closing_overflow, errors=closing_errors,
+                                   dropped=closing_dropped)),
         ]
+        with m.If(close):
+            m.d.sync += closing.eq(0)
         with m.If(self.en & opening):
             m.d.sync += [open_valid.eq(1), open_band.eq(n_band), open_bank.eq(n_bank),
                          wcount.eq(0), busy.bit_select(n_bank[0], 1).eq(1)]
         with m.If(self.frame_done):
             m.d.sync += [open_valid.eq(0), adm_open.eq(0), candidates.eq(0), overflow.eq(0),
-                         base.eq(base + bands_per_frame)]
+                         dropped.eq(0), base.eq(base + bands_per_frame)]
 
         # -- emission --------------------------------------------------------------------------
         m.submodules.out = out = SyncFIFOBuffered(width=records.BEAT_BITS + 1, depth=_OUT_DEPTH)
@@ -261,7 +312,8 @@ class Cells(wiring.Component):
                               | ((kp_count - kp_strong)[:32] << g["weak"][0])
                               | (ev_f["candidates"] << g["candidates"][0])
                               | (ev_f["overflow"] << g["overflow"][0])
-                              | (ev_f["errors"] << g["errors"][0]))
+                              | (ev_f["errors"] << g["errors"][0])
+                              | (ev_f["dropped"] << g["dropped"][0]))
 
         with m.FSM(name="emit"):
             with m.State("Idle"):
@@ -288,8 +340,8 @@ class Cells(wiring.Component):
                     m.next = "Idle"
 
         # Peak occupancies since reset, for sizing (``orbacc cycles`` reports them).
-        with m.If(close & (wcount_next > self.peak_band)):
-            m.d.sync += self.peak_band.eq(wcount_next)
+        with m.If(close & (closing_count > self.peak_band)):
+            m.d.sync += self.peak_band.eq(closing_count)
         with m.If(events.level > self.peak_events):
             m.d.sync += self.peak_events.eq(events.level)
         with m.If(out.level > self.peak_output):

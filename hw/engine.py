@@ -81,6 +81,7 @@ from amaranth.lib.wiring import In, Out
 
 from orbacc.hw.gaussian import PIXEL_BITS
 from orbacc.model import brief as model
+from orbacc.model import timing as model_timing
 from orbacc.model.config import OrbConfig
 from orbacc.model.pattern import load_pattern
 
@@ -211,9 +212,17 @@ class BriefEngine(wiring.Component):
         A keypoint whose patch begins with this cycle's column. Taken when ``col_valid`` = 1
         and ``busy`` = 0, ignored otherwise.
     bin : In(unsigned(config.bin_bits))
-        Its angle bin, 0 .. B - 1; ``B .. 2**bin_bits - 1`` describe as bin 0.
+        Its angle bin, 0 .. B - 1; ``B .. 2**bin_bits - 1`` describe as bin 0. Taken with the
+        start, and again in every cycle of the capture with ``bin_valid`` = 1 and
+        ``col_valid`` = 1 before the patch's last column (the last one taken counts): the
+        core knows a keypoint's bin only when most of its patch has gone by.
+    bin_valid : In(1)
+        ``bin`` is (again) the bin of the keypoint in capture.
     busy : Out(1)
         A start would be ignored. A register (no path from the inputs).
+    capturing : Out(1)
+        Columns of a taken start are still to come (a register): an engine that is busy only
+        this way becomes free only if columns keep coming.
     o_valid : Out(1)
         One-cycle pulse: ``descriptor`` and ``o_bin`` hold a keypoint's result in this cycle.
     descriptor : Out(unsigned(256))
@@ -225,11 +234,14 @@ class BriefEngine(wiring.Component):
 
     #: Cycles from a start to ``o_valid`` with a column in every cycle of the capture.
     LATENCY = SIDE + 1 + PAIRS - 1 + len(PIPELINE)
+    assert LATENCY - (SIDE - 1) == model_timing.ENGINE_RESULT
     #: First step from which no read of the current patch comes later than a capture started
     #: in the same cycle may overwrite it (its 28th column, 27 cycles on): busy falls there.
     _FREE_STEP = PAIRS - 1 + _READ_DELAY - (RING - SIDE)
     #: Cycles from a start to the next start at the earliest, with a column every cycle.
     CYCLES_PER_KEYPOINT = SIDE + 1 + _FREE_STEP
+    assert CYCLES_PER_KEYPOINT - (SIDE - 1) == model_timing.ENGINE_FREE
+    assert SIDE == model_timing.ENGINE_COLUMNS
 
     def __init__(self, config):
         # A rejected component was never meant to be used: silence Amaranth's unused warning.
@@ -252,7 +264,9 @@ class BriefEngine(wiring.Component):
             "col_valid":  In(1),
             "start":      In(1),
             "bin":        In(unsigned(config.bin_bits)),
+            "bin_valid":  In(1),
             "busy":       Out(1),
+            "capturing":  Out(1),
             "o_valid":    Out(1),
             "descriptor": Out(unsigned(PAIRS)),
             "o_bin":      Out(unsigned(config.bin_bits)),
@@ -350,7 +364,7 @@ class BriefEngine(wiring.Component):
 
         # -- capture: the start column and the next SIDE - 1 valid columns into the ring -------
         wptr = Signal(range(RING))
-        capturing = Signal()
+        capturing = self.capturing
         left = Signal(range(SIDE))                   # columns still to capture
         pending = Signal()                           # a complete patch awaits its evaluation
         cap_base = Signal(range(RING), reset_less=True)
@@ -392,9 +406,12 @@ class BriefEngine(wiring.Component):
             m.d.sync += left.eq(left - 1)
             with m.If(left == 1):
                 m.d.sync += [capturing.eq(0), pending.eq(1)]
+            with m.Elif(self.bin_valid):
+                # Not with the last column: cap_row and cap_quad need a cycle after it.
+                m.d.sync += cap_bin.eq(self.bin)
 
         # The bin's table row and quadrant, registered from cap_bin (stable from the cycle
-        # after the start until the evaluation is set up, at least SIDE cycles later).
+        # after its last load, before the patch's last column, until the evaluation is set up).
         # Written as multiplexers rather than case statements: the bins a row serves are ranges.
         if self._sense is None:
             row_of, quad_of = Mux(cap_bin < bins, cap_bin, 0), C(0, 2)

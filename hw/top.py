@@ -1,9 +1,9 @@
 """The accelerator: AXI4-Stream video in, keypoint records out (one pixel per clock).
 
-Stages and their alignment follow ``docs/architecture.md``. Every stage advances on one enable
-``en`` (an accepted pixel or a flush step), so the whole pipeline has fixed latencies counted in
-``en`` cycles; ``pos[k]`` is the position of the beat accepted ``k`` en-cycles ago and every
-stage finds its centre as a constant offset from it:
+Stages and their alignment follow ``docs/architecture.md``. Every stage of the pixel pipeline
+advances on one enable ``en`` (an accepted pixel or a flush step), so it has fixed latencies
+counted in ``en`` cycles; ``pos[k]`` is the position of the beat accepted ``k`` en-cycles ago
+and every stage finds its centre as a constant offset from it:
 
 =========================  =======================================  ===================
 stage                      output at                                centre offset
@@ -11,16 +11,19 @@ stage                      output at                                centre offse
 raw line buffer (37 rows)  1                                        column at x
 FAST (7x7 window + PE)     ``fast_stage``                           (3, 3) or (6, 6)
 NMS (score lines + 3x3)    ``candidate_stage``                      FAST + (1, 1)
+engine start (patch)       ``start_stage``                          (-15, 21)
 moments (tag at stage 1)   1 + L_moments                            (15, 21)
 Gaussian                   1 + L_gauss, then ``blur_delay``         (3, 3)
-BRIEF (blurred 37 rows)    ``record_stage``                         (21, 21)
 =========================  =======================================  ===================
 
-The orientation bin of a keypoint tagged at stage 1 (moments centre) must meet its patch, which
-completes 6 beats later at the BRIEF input; ``blur_delay`` and ``bin_delay`` make them meet.
+A kept keypoint waits in the keypoint queue until the blurred column 18 left of it reaches the
+descriptor engines (``start_stage``); a free engine copies its 37 columns as they pass, the
+moments are tagged ``moments_delay`` beats later, and the bin reaches the engine with the
+patch's next-to-last column. The engine's evaluation then runs on its own clock cycles
+(256 pairs, one per cycle), and the records reach the band buffer in start order.
 """
 
-from amaranth.hdl import Cat, Module, Mux, Signal, signed
+from amaranth.hdl import Cat, Const, Module, Mux, Signal, signed
 from amaranth.lib import data, wiring
 from amaranth.lib.fifo import SyncFIFOBuffered
 from amaranth.lib.wiring import In, Out
@@ -33,9 +36,9 @@ from orbacc.model.config import PIXEL_BITS, OrbConfig
 from orbacc.model.timing import DESCRIPTION_OFFSET as _DESC
 from orbacc.model.timing import timing
 
-from .brief import Brief
 from .cells import Cells
 from .cordic import Cordic
+from .engine import BriefEngine
 from .fast import Fast
 from .gaussian import Gaussian
 from .linebuffer import LineBuffer, Window
@@ -120,13 +123,14 @@ class OrbTop(wiring.Component):
         m.submodules.cells = cells = Cells(cfg)
         wiring.connect(m, wiring.flipped(self.s_axis), video.s_axis)
         wiring.connect(m, cells.m_axis, wiring.flipped(self.m_axis))
+        engine_stall = Signal(name="engine_stall")
         m.d.comb += [video.threshold_high.eq(self.threshold_high),
                      video.threshold_low.eq(self.threshold_low),
-                     video.stall.eq(cells.stall)]
+                     video.stall.eq(cells.stall | engine_stall)]
         en = video.en
 
         # -- positions of the beats in flight ---------------------------------------------------
-        depth = max(t["record_stage"], t["candidate_stage"]) + 1
+        depth = max(t["start_stage"], t["candidate_stage"]) + 1
         pos_x = [video.x] + [Signal(cfg.x_bits, name=f"pos{k}_x") for k in range(1, depth)]
         pos_y = [video.y] + [Signal(len(video.y), name=f"pos{k}_y") for k in range(1, depth)]
         with m.If(en):
@@ -211,9 +215,9 @@ class OrbTop(wiring.Component):
         kp_fields = [cfg.x_bits, cfg.y_bits, sbits, 1]
         # The queue is a block RAM FIFO followed by a three-entry FIFO in flip-flops (``head``;
         # three, since Amaranth gives two entries a zero-width address, which lint rejects),
-        # so that the comparison of the head with the moments centre, which decides ``tag`` and
-        # the pop, starts at flip-flops rather than at a block RAM's slow output. Together they
-        # hold keypoint_queue_depth entries and their levels add up to the one queue's.
+        # so that the comparison of the head with the start position, which decides the start
+        # and the pop, starts at flip-flops rather than at a block RAM's slow output. Together
+        # they hold keypoint_queue_depth entries and their levels add up to the one queue's.
         assert cfg.keypoint_queue_depth >= 4          # 9 * ceil(width / 2) or bands of records
         m.submodules.keypoints = kq = SyncFIFOBuffered(width=sum(kp_fields),
                                                        depth=cfg.keypoint_queue_depth - 3)
@@ -231,15 +235,38 @@ class OrbTop(wiring.Component):
                      self.status.peak_output_queue.eq(cells.peak_output)]
         head_x = kh.r_data[:cfg.x_bits]
         head_y = kh.r_data[cfg.x_bits:cfg.x_bits + cfg.y_bits]
-        head_rest = kh.r_data[cfg.x_bits + cfg.y_bits:]
-        mx, my = centre(1, model_moments.RADIUS, _DESC, "moments_centre")
-        tag = Signal(name="moments_tag")
-        m.d.comb += [tag.eq(en & kh.r_rdy & (mx == head_x) & (my == head_y)),
-                     kh.r_en.eq(tag)]
 
-        # -- orientation --------------------------------------------------------------------------
+        # -- descriptor engines -----------------------------------------------------------------
+        # A keypoint starts when the blurred column 18 left of it reaches the engines: the beat
+        # at start_stage is then 15 columns left of it (the blur's radius is 3) and 21 rows below.
+        # The first free engine takes it; with none free the pipeline waits (no keypoint is lost,
+        # and the records do not depend on the number of engines).
+        S = t["start_stage"]
+        sx, sy = centre(S, -(model_brief.REACH - 3), _DESC, "start_centre")
+        match = Signal(name="start_match")
+        m.d.comb += match.eq(kh.r_rdy & (sx == head_x) & (sy == head_y))
+        engines = []
+        for i in range(cfg.engines):
+            m.submodules[f"engine{i}"] = eng = BriefEngine(cfg)
+            engines.append(eng)
+        free = Signal(cfg.engines, name="engine_free")
+        m.d.comb += free.eq(Cat(~eng.busy for eng in engines))
+        # Every engine busy: the pipeline waits for one, unless all of them are still copying
+        # patches, which only the stream moving on can complete: then the keypoint is dropped
+        # and counted (orbacc.model.engine states the rule).
+        copying = Signal(name="engines_copying")
+        m.d.comb += copying.eq(Cat(eng.capturing for eng in engines).all())
+        start = Signal(name="start")
+        drop = Signal(name="drop")
+        m.d.comb += [start.eq(en & match & free.any()),
+                     drop.eq(en & match & ~free.any() & copying),
+                     engine_stall.eq(match & ~free.any() & ~copying),
+                     kh.r_en.eq(start | drop)]
+
+        # -- orientation: tagged when the moments' disc is centred on the started keypoint -------
+        tag = delay(start, t["moments_delay"], "moments_tag")
         m.submodules.moments = mom = Moments(cfg)
-        m.d.comb += [mom.en.eq(en), mom.i_valid.eq(tag)]
+        m.d.comb += [mom.en.eq(en), mom.i_valid.eq(tag & en)]
         for r in range(2 * model_moments.RADIUS + 1):
             m.d.comb += mom.column[r].eq(raw_col[r])
         m.submodules.cordic = cordic = Cordic(cfg)
@@ -248,34 +275,56 @@ class OrbTop(wiring.Component):
         bin_valid = delay(cordic.o_valid, t["bin_delay"], "bin_valid")
         bin_value = delay(cordic.bin, t["bin_delay"], "bin")
 
-        # Score and strong flag travel in order from the tag to the record.
-        m.submodules.pending = pending = SyncFIFOBuffered(width=sbits + 1, depth=16)
-        m.d.comb += [pending.w_en.eq(tag), pending.w_data.eq(head_rest)]
+        taken = Const(0, 1)
+        for i, eng in enumerate(engines):
+            # Priority to the lowest free engine.
+            m.d.comb += [eng.column.eq(blur_col), eng.col_valid.eq(en),
+                         eng.start.eq(match & free[i] & ~taken),
+                         eng.bin.eq(bin_value), eng.bin_valid.eq(bin_valid & en)]
+            taken = taken | free[i]
 
-        # -- descriptor and record ---------------------------------------------------------------
-        m.submodules.brief = brief = Brief(cfg)
-        m.d.comb += [brief.en.eq(en), brief.column.eq(blur_col),
-                     brief.i_valid.eq(bin_valid), brief.i_bin.eq(bin_value)]
-        rec_bin = delay(bin_value, Brief.LATENCY, "record_bin")
-        rx, ry = centre(t["record_stage"], _DESC, _DESC, "record")
-        # The description row of the beat entering the record stage next, kept in a register
-        # that advances with the beat (from stage record_stage - 2): it decides ``stall``, and
-        # so ``en``, and a subtraction less in front of ``en`` is a shorter critical path.
-        nstage = t["record_stage"] - 1
-        assert nstage >= 2
-        n_row = Signal(signed(cfg.y_bits + 2), name="next_record_row",
+        # Position, score and strong flag wait in start order for the engine's result; results
+        # come in that order too (a patch completes 36 columns after its start, and every
+        # evaluation takes as long), at most two per engine outstanding.
+        m.submodules.described = described = SyncFIFOBuffered(width=sum(kp_fields),
+                                                              depth=2 * cfg.engines)
+        done = Signal(name="described_valid")
+        result = Signal(256, name="result_descriptor")
+        result_bin = Signal(cfg.bin_bits, name="result_bin")
+        m.d.comb += [
+            described.w_en.eq(start), described.w_data.eq(kh.r_data),
+            done.eq(Cat(eng.o_valid for eng in engines).any()),
+            described.r_en.eq(done),
+        ]
+        # One engine at most has a result in a cycle (results come in different cycles).
+        any_desc, any_bin = Const(0, 256), Const(0, cfg.bin_bits)
+        for eng in engines:
+            any_desc = any_desc | Mux(eng.o_valid, eng.descriptor, 0)
+            any_bin = any_bin | Mux(eng.o_valid, eng.o_bin, 0)
+        m.d.comb += [result.eq(any_desc), result_bin.eq(any_bin)]
+
+        # -- record -----------------------------------------------------------------------------
+        # The start row of the beat entering the start stage next, kept in a register that
+        # advances with the beat (from stage S - 2): it decides ``stall``, and so ``en``, and a
+        # subtraction less in front of ``en`` is a shorter critical path.
+        assert S >= 3
+        n_row = Signal(signed(cfg.y_bits + 2), name="next_start_row",
                        init=-_DESC)                          # its value for pos_y = 0 (reset)
         with m.If(en):
-            m.d.sync += n_row.eq(Mux(pos_y[nstage - 1] < h, pos_y[nstage - 1] - _DESC, -1))
+            m.d.sync += n_row.eq(Mux(pos_y[S - 2] < h, pos_y[S - 2] - _DESC, -1))
+        rd = described.r_data
         m.d.comb += [
-            pending.r_en.eq(en & brief.o_valid),
-            cells.w_valid.eq(brief.o_valid), cells.w_x.eq(rx), cells.w_y.eq(ry),
-            cells.w_score.eq(pending.r_data[:sbits]), cells.w_strong.eq(pending.r_data[sbits]),
-            cells.w_bin.eq(rec_bin), cells.w_descriptor.eq(brief.descriptor),
+            cells.w_valid.eq(done), cells.w_x.eq(rd[:cfg.x_bits]),
+            cells.w_y.eq(rd[cfg.x_bits:cfg.x_bits + cfg.y_bits]),
+            cells.w_score.eq(rd[cfg.x_bits + cfg.y_bits:][:sbits]),
+            cells.w_strong.eq(rd[cfg.x_bits + cfg.y_bits + sbits]),
+            cells.w_bin.eq(result_bin), cells.w_descriptor.eq(result),
+            cells.s_valid.eq(start), cells.d_valid.eq(drop),
             # Flush beats (row ``height``) open no band: the frame's last band stays open
             # until ``frame_done`` closes it, and a stale flush beat can not open one later.
             cells.n_row.eq(n_row),
             cells.frame_done.eq(video.frame_done),
+            cells.ending.eq(video.ending),
             cells.errors.eq(video.errors),
         ]
         return m

@@ -69,6 +69,8 @@ class VideoIn(wiring.Component):
         The accepted beat starts a frame.
     frame_done : Out(1)
         One cycle after the flush of a frame.
+    ending : Out(1)
+        The flush is over and ``frame_done`` waits for ``stall`` to fall.
     errors : Out(16)
         Error flags of the current frame (``orbacc.model.records.ERRORS``), cleared by
         ``frame_done``'s next cycle.
@@ -97,6 +99,7 @@ class VideoIn(wiring.Component):
             "y":              Out(unsigned((config.height).bit_length())),
             "sof":            Out(1),
             "frame_done":     Out(1),
+            "ending":         Out(1),
             "errors":         Out(16),
             "t_high":         Out(8, init=config.threshold_high),
             "t_low":          Out(8, init=config.effective_low),
@@ -219,6 +222,7 @@ class VideoIn(wiring.Component):
                         m.next = "Done"
             with m.State("Done"):
                 # Waits while the band buffer can take no frame-end event.
+                m.d.comb += self.ending.eq(1)
                 with m.If(~self.stall):
                     m.d.comb += self.frame_done.eq(1)
                     m.d.sync += [self.errors.eq(0), x.eq(0), y.eq(0)]

@@ -85,6 +85,13 @@ class OrbConfig:
     scale_factor : float
         Scale between consecutive levels, a number with ``1 < scale_factor <= 2`` (stored as a
         float; 1.2 by default, as ``cv2.ORB``). Level sizes: :attr:`level_sizes`.
+    engines : int
+        Descriptor engines of the core, 1..32 (8 by default). Each describes one keypoint at a
+        time from a copy of its patch, one point pair per cycle; when a keypoint's patch begins
+        and every engine is busy the input stalls until one is free, so no keypoint is lost and
+        the records never depend on this number, only the cycles do
+        (:mod:`orbacc.model.cycles`; the default and its cost are measured in
+        ``docs/architecture.md``).
     """
 
     width: int = 640
@@ -103,6 +110,7 @@ class OrbConfig:
     band_capacity: int | None = None
     levels: int = 1
     scale_factor: float = 1.2
+    engines: int = 8
 
     def __post_init__(self):
         def fail(name, allowed):
@@ -142,6 +150,7 @@ class OrbConfig:
         integer("cordic_iterations", 4, 24, allow_none=True)
         integer("border", 21, min(self.width, self.height) // 2 - 1)
         integer("band_capacity", 1, 65536, allow_none=True)
+        integer("engines", 1, 32)
         sf = self.scale_factor
         if (isinstance(sf, bool) or not isinstance(sf, numbers.Real)
                 or not math.isfinite(float(sf)) or not _SCALE_MIN < float(sf) <= _SCALE_MAX):

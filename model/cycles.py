@@ -18,11 +18,19 @@ The control it reproduces (``hw/video.py``, ``hw/cells.py``, ``hw/top.py``):
 
 * The pixel pipeline advances (``en``) on each accepted pixel, on each padding pixel of a broken
   frame and on each of the ``flush`` steps after a frame; it holds otherwise.
-* The description stage ``record_stage`` opens band j of a frame when the beat of row
-  ``j * band_rows + 21``, column 0, moves into it; that closes band j-1 and queues it for
-  emission. Opening a band whose bank (band sequence parity) is still being emitted, or closing
-  one when the 4-entry event queue is full, holds the whole pipeline (``stall``). The last band
-  of a frame is closed by ``frame_done``, one cycle after the flush.
+* A kept keypoint (x, y) starts at the start stage ``start_stage``, in the en-cycle of the beat
+  (x - 15, y + 21): the first free engine (lowest index) takes it and copies one column per
+  en-cycle; 36 en-cycles later its patch is complete, and counted in clock cycles from that
+  one the engine's result comes ``ENGINE_RESULT`` cycles later and the engine is free again
+  ``ENGINE_FREE`` cycles later (``orbacc.model.timing``). With every engine busy the keypoint
+  is dropped if all of them are still copying (``orbacc.model.engine``), else the whole
+  pipeline holds until one is free.
+* The start stage opens band j of a frame when the beat of row ``j * band_rows + 21``, column 0,
+  moves into it; band j-1 then begins closing, and closes (is queued for emission) in the
+  first cycle in which all its started keypoints have their records. Opening a band whose bank
+  (band sequence parity) is still being emitted, or with the 4-entry event queue full, holds the
+  pipeline (``stall``). The last band of a frame begins closing with ``frame_done``, one cycle
+  after the flush, which waits while a band is still closing.
 * Emission reads a closed band one record per cycle (when the 8-entry output queue has room for
   three more), each record reaching the survival test one cycle after its read (a register
   behind the block RAM), sends its survivors, clears the bank two cycles after the last read,
@@ -35,7 +43,7 @@ import dataclasses
 
 import numpy as np
 
-from . import cells, fast, nms, timing, video
+from . import cells, engine, fast, nms, timing, video
 from .config import ConfigError
 from .gaussian import blur
 
@@ -44,6 +52,7 @@ __all__ = ["Duty", "Sequence", "duty", "pattern_from_dict", "pattern_dict", "Tim
            "first_difference"]
 
 _EVENT_DEPTH = 4
+_DEBUG = set()
 _OUT_DEPTH = 8
 _DESC = 21
 
@@ -207,8 +216,8 @@ class _Fifo:
 
 
 def _bands(image, config):
-    """Per band of a frame: the survive flag of each kept record, in order; and the kept count
-    of the keypoint queue events (push, pop positions)."""
+    """The kept keypoints of a frame: per band, the survive flag of each described record in
+    order; and the kept keypoints ``(y, x, described)`` in raster order."""
     blurred = blur(image, config.gaussian)
     corners = fast.detect(blurred if config.blur_before_fast else image, config)
     keep = nms.suppress(corners, image.shape)
@@ -216,10 +225,13 @@ def _bands(image, config):
     inside = cells.in_border(y, x, config)
     y, x, strong = y[inside], x[inside], strong[inside]
     kept, survive, _ = cells.band_buffer(y, x, strong, config)
+    ky, kx = y[kept], x[kept]
+    described = engine.started(ky, kx, config)
     bands = collections.defaultdict(list)
-    for yy, s in zip(y[kept], survive[kept]):
-        bands[int(yy) // config.band_rows].append(bool(s))
-    return bands, y[kept], x[kept]
+    for yy, s, d in zip(ky, survive[kept], described):
+        if d:
+            bands[int(yy) // config.band_rows].append(bool(s))
+    return bands, ky, kx, described
 
 
 def frame_period(config):
@@ -252,16 +264,16 @@ def _queue_peak(ky, kx, config, t):
     """Most keypoints waiting between NMS and their description in one frame.
 
     A kept keypoint enters the queue when NMS decides it (the beat ``candidate_offset`` rows
-    and columns after it) and leaves when the moments window is centred on it (the beat 15
-    columns and 21 rows after it); both are beats of the same raster, so the count follows
-    from beat indices alone.
+    and columns after it) and leaves when it starts or is dropped (the beat 15 columns before
+    and 21 rows after it, at ``start_stage``); both are beats of the same raster, so the count
+    follows from beat indices alone.
     """
     if len(ky) == 0:
         return 0
     w = config.width
     co = t["candidate_offset"]
     push = (ky + co) * w + kx + co + t["candidate_stage"]
-    pop = (ky + _DESC) * w + kx + 15 + 1
+    pop = (ky + _DESC) * w + kx - 15 + t["start_stage"]
     moments = np.concatenate([push * 2 + 1, pop * 2])   # at equal times the pop comes first
     delta = np.concatenate([np.ones(len(push), int), -np.ones(len(pop), int)])
     return int(np.cumsum(delta[np.argsort(moments, kind="stable")]).max())
@@ -293,18 +305,30 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
     t = pipeline_timing(config)
     w, h = config.width, config.height
     rows = config.band_rows
-    W = t["record_stage"]
+    S = t["start_stage"]
     flush = t["flush"]
     bands_per_frame = -(-h // rows)
+    n_engines = config.engines
+    reach = timing.ENGINE_COLUMNS // 2
 
     frames = [f for f in video.frames(beats, config) if f.complete]
     contents = [_bands(f.image, config) for f in frames]
+    # Start beats of the kept keypoints, frame by frame, in order: ((x, y), frame).
+    starts = [((int(kx) - (reach - 3), int(ky) + _DESC), f)
+              for f, c in enumerate(contents) for ky, kx in zip(c[1], c[2])]
+    head = 0
     frame_index = 0                                  # frame being received by the core
 
     # -- state (all reset to zero, as the RTL's) ------------------------------------------------
     state, x, y, count, held, held_tlast = "Wait", 0, 0, 0, False, False
-    pos = collections.deque([(0, 0, -1)] * (W + 1), maxlen=W + 1)   # (x, y, frame) per stage
+    pos = collections.deque([(0, 0, -1)] * (S + 1), maxlen=S + 1)   # (x, y, frame) per stage
     open_valid, open_band, open_frame, open_bank_bit = False, 0, -1, 0
+    closing, closing_left, closing_event = False, 0, None
+    outstanding = 0
+    # Engines: columns still to copy (0: not copying), cycle from which free, and results.
+    left = [0] * n_engines
+    free_at = [0] * n_engines
+    results = collections.deque()                    # cycles of the records to come, in order
     busy, base = [False, False], 0
     events, out = _Fifo(_EVENT_DEPTH), _Fifo(_OUT_DEPTH)
     emit, ev, index = "Idle", None, 0
@@ -319,13 +343,19 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
         if cycle >= limit:
             raise RuntimeError(f"the core made no progress in {limit} cycles")
         # -- combinational phase ---------------------------------------------------------------
-        nx, ny, nf = pos[W - 2] if W >= 2 else (x, y, frame_index)
+        nx, ny, nf = pos[S - 2]
         n_row = ny - _DESC
         n_valid = ny < h and 0 <= n_row < h
         n_band = n_row // rows if n_valid else 0
         opening = n_valid and (not open_valid or n_band != open_band)
         n_bank = (base + n_band) & 1
-        stall = (opening and busy[n_bank]) or not events.w_rdy
+        sx, sy, sf = pos[S - 1]
+        match = head < len(starts) and starts[head] == ((sx, sy), sf)
+        free = [k for k in range(n_engines) if left[k] == 0 and cycle >= free_at[k]]
+        copying = all(v > 0 for v in left)
+        engine_stall = match and not free and not copying
+        stall = ((opening and busy[n_bank]) or not events.w_rdy or (state == "Done" and closing)
+                 or engine_stall)
 
         if not offering and i < len(beats) and valid(cycle):
             offering = True
@@ -352,12 +382,19 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
 
         if offering and not accept:
             stalls.append(cycle)
+            if _DEBUG and cycle in _DEBUG:
+                print("stall", cycle, dict(opening=opening, bank=busy[n_bank], ev=events.w_rdy,
+                      done=state == "Done" and closing, engine=engine_stall, free=free,
+                      left=left, free_at=free_at, match=match, head=starts[head] if head < len(starts) else None,
+                      spos=(sx, sy), closing=closing, closing_left=closing_left, busy=busy,
+                      n_band=n_band, open_band=open_band, outstanding=outstanding, results=list(results)))
 
-        close = (en and opening and open_valid) or (frame_done and open_valid)
-        close_event = None
-        if close:
-            f_contents = contents[open_frame][0] if 0 <= open_frame < len(contents) else {}
-            close_event = (open_bank_bit, f_contents.get(open_band, []), frame_done)
+        start = en and match and bool(free)
+        drop = en and match and not free and copying
+        w_valid = bool(results) and results[0] == cycle
+        to_closing = closing and closing_left != 0
+        begin = open_valid and ((en and opening) or frame_done)
+        close = closing and closing_left == 0 and events.w_rdy
 
         # Emission.
         ev_r_en = emit == "Idle"
@@ -377,6 +414,20 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
         # -- clock edge ---------------------------------------------------------------------------
         if accept:
             inputs.append(cycle)
+        # Engines: the columns of this cycle, then the start (its first column).
+        if en:
+            for k in range(n_engines):
+                if left[k]:
+                    left[k] -= 1
+                    if left[k] == 0:
+                        free_at[k] = cycle + timing.ENGINE_FREE
+                        results.append(cycle + timing.ENGINE_RESULT)
+        if start:
+            left[free[0]] = timing.ENGINE_COLUMNS - 1
+        if start or drop:
+            head += 1
+        if w_valid:
+            results.popleft()
         if en:
             pos.appendleft((beat_pos[0], beat_pos[1], frame_index))
         # Video.
@@ -411,7 +462,18 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
         elif state == "Done" and frame_done:
             state, x, y = "Wait", 0, 0
             frame_index += 1
-        # Cells: bands and banks.
+        # Cells: bands, banks, closing.
+        event = closing_event if close else None
+        if w_valid and to_closing:
+            closing_left -= 1
+        outstanding += int(start) - int(w_valid)
+        if close:
+            closing = False
+        if begin:
+            f_contents = contents[open_frame][0] if 0 <= open_frame < len(contents) else {}
+            closing = True
+            closing_left = outstanding                   # after this cycle's start and record
+            closing_event = (open_bank_bit, f_contents.get(open_band, []), frame_done)
         if en and opening:
             open_valid, open_band, open_frame = True, n_band, nf
             open_bank_bit = n_bank
@@ -419,7 +481,7 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
         if frame_done:
             open_valid = False
             base = (base + bands_per_frame) & 1
-        got = events.step(close, close_event, ev_r_en)
+        got = events.step(close, event, ev_r_en)
         # Emission.
         if emit == "Idle" and got is not None:
             emit, ev, index = "Band", got, 0

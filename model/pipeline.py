@@ -8,7 +8,7 @@ pyramid level of it (``config.levels``, level 0 being the frame):
 1. ``gaussian.blur`` (integer kernel) -> the blurred level;
 2. ``fast.detect`` on the raw level (or the blurred one with ``blur_before_fast``) at
    ``effective_low``, with the configured score and the strong flag;
-3. ``nms.suppress``; 4. ``cells.in_border`` and ``cells.select``;
+3. ``nms.suppress``; 4. ``cells.in_border``, ``cells.band_buffer`` and ``engine.started``;
 5. ``moments.moments`` on the raw level and ``cordic.to_bin``;
 6. ``brief.describe`` on the blurred level with the rotation table row of each keypoint's bin.
 
@@ -35,18 +35,18 @@ at which they complete:
   level first on equal rows, raster order within a band. Within one level this is raster
   order.
 
-**Footer.** ``keypoints``, ``strong``, ``weak``, ``candidates``, ``overflow`` count over all
-levels and ``errors`` is 0, the keys and meaning of the one-level footer (which is unchanged).
-With more than one level, ``level<l>_<count>`` (``level0_keypoints``, ``level0_strong``, ...,
-``level7_overflow``: :func:`level_key`) gives each of those five counts for level l alone, so the
-footer stays a flat mapping of names to integers.
+**Footer.** ``keypoints``, ``strong``, ``weak``, ``candidates``, ``overflow``, ``dropped``
+count over all levels and ``errors`` is 0, the keys and meaning of the one-level footer
+(which is unchanged). With more than one level, ``level<l>_<count>`` (``level0_keypoints``,
+``level0_strong``, ..., ``level7_dropped``: :func:`level_key`) gives each of those six counts for
+level l alone, so the footer stays a flat mapping of names to integers.
 """
 
 import dataclasses
 
 import numpy as np
 
-from . import brief, cells, cordic, fast, gaussian, moments, nms, resize
+from . import brief, cells, cordic, engine, fast, gaussian, moments, nms, resize
 
 __all__ = ["Features", "extract", "check_image", "candidates", "over_levels", "release_rows",
            "DESCRIBE_ROWS", "LEVEL_COUNTS", "level_key"]
@@ -57,7 +57,7 @@ DESCRIBE_ROWS = brief.REACH + gaussian.RADIUS
 _RING_RADIUS = max(max(abs(dx), abs(dy)) for dx, dy in fast.RING)
 
 #: The footer counts also kept per level (:func:`level_key`) when there is more than one level.
-LEVEL_COUNTS = ("keypoints", "strong", "weak", "candidates", "overflow")
+LEVEL_COUNTS = ("keypoints", "strong", "weak", "candidates", "overflow", "dropped")
 
 
 @dataclasses.dataclass
@@ -75,8 +75,8 @@ class Features:
     descriptors : numpy.ndarray of uint8, shape (N, 32)
         OpenCV byte and bit order.
     footer : dict
-        ``keypoints``, ``strong``, ``weak``, ``candidates``, ``overflow``, ``errors``; with
-        more than one level also the per-level counts (:func:`level_key`).
+        ``keypoints``, ``strong``, ``weak``, ``candidates``, ``overflow``, ``errors``,
+        ``dropped`` (``orbacc.model.engine``); with more than one level also the per-level counts (:func:`level_key`).
     angle : numpy.ndarray of float64 or None
         Degrees in [0, 360): the continuous angle (reference, OpenCV) or the bin's angle.
     """
@@ -134,10 +134,14 @@ def candidates(image, blurred, config):
     score, strong = corners.score[keep], corners.strong[keep]
     inside = cells.in_border(y, x, config)
     y, x, score, strong = y[inside], x[inside], score[inside], strong[inside]
-    survive, overflow = cells.select(y, x, strong, config)
+    kept, survive, overflow = cells.band_buffer(y, x, strong, config)
+    described = np.zeros(len(y), bool)
+    described[kept] = engine.started(y[kept], x[kept], config)
+    dropped = int(kept.sum() - described.sum())
+    survive &= described
     footer = {"keypoints": int(survive.sum()), "strong": int(strong[survive].sum()),
               "weak": int((~strong[survive]).sum()), "candidates": int(len(y)),
-              "overflow": overflow, "errors": 0}
+              "overflow": overflow, "errors": 0, "dropped": dropped}
     return y[survive], x[survive], score[survive], strong[survive], footer
 
 

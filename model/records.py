@@ -11,7 +11,7 @@ keypoint (``tlast = 0``)
     ``strong`` 320, ``level`` 321..323, 324..327 zero.
 footer (``tlast = 1``)
     ``keypoints`` 0..31, ``strong`` 32..63, ``weak`` 64..95, ``candidates`` 96..127,
-    ``overflow`` 128..159, ``errors`` 160..175, the rest zero.
+    ``overflow`` 128..159, ``errors`` 160..175, ``dropped`` 176..207, the rest zero.
 
 ``errors`` bits: :data:`ERRORS`.
 """
@@ -27,7 +27,8 @@ BEAT_BITS = 328
 KEYPOINT_FIELDS = {"descriptor": (0, 256), "x": (256, 16), "y": (272, 16), "score": (288, 16),
                    "angle_bin": (304, 16), "strong": (320, 1), "level": (321, 3)}
 FOOTER_FIELDS = {"keypoints": (0, 32), "strong": (32, 32), "weak": (64, 32),
-                 "candidates": (96, 32), "overflow": (128, 32), "errors": (160, 16)}
+                 "candidates": (96, 32), "overflow": (128, 32), "errors": (160, 16),
+                 "dropped": (176, 32)}
 
 #: Footer error flags: bit -> meaning.
 ERRORS = {0: "a line did not end with tlast after width pixels (short or long line)",

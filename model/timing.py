@@ -18,7 +18,7 @@ from . import brief as _brief
 from . import moments as _moments
 
 __all__ = ["LINE_BUFFER", "WINDOW", "FAST", "NMS", "GAUSSIAN", "MOMENTS", "BRIEF", "cordic",
-           "DESCRIPTION_OFFSET", "timing"]
+           "DESCRIPTION_OFFSET", "ENGINE_COLUMNS", "ENGINE_RESULT", "ENGINE_FREE", "timing"]
 
 #: Line buffer: the column of a beat, one cycle after it (block RAM read).
 LINE_BUFFER = 1
@@ -33,8 +33,16 @@ NMS = 1
 GAUSSIAN = 7
 #: Disc moments: column register, groups, prefix sums over two stages, band sums, weights.
 MOMENTS = 6
-#: BRIEF: window, samples, comparisons.
+#: BRIEF of the register-window component (``hw/brief.py``, not in the core): window,
+#: samples, comparisons.
 BRIEF = 3
+#: Descriptor engine (``hw/engine.py``): columns of a patch, captured one per ``en`` cycle from
+#: the start; then, counted in clock cycles from the cycle of the patch's last column (the
+#: evaluation runs on its own, whether or not the pipeline advances), the result (``o_valid``)
+#: and the first cycle in which the engine takes a start again.
+ENGINE_COLUMNS = 2 * _brief.REACH + 1
+ENGINE_RESULT = 266
+ENGINE_FREE = 235
 #: Rows and columns from the beat at the BRIEF input to the description centre: the pattern's
 #: reach plus the blur's radius.
 DESCRIPTION_OFFSET = _brief.REACH + 3
@@ -49,16 +57,28 @@ def timing(config):
     """Return the pipeline's stage numbers and delays for a configuration (a dict).
 
     Keys: ``fast_stage``, ``fast_offset``, ``candidate_stage``, ``candidate_offset``,
-    ``blur_delay``, ``bin_delay``, ``brief_in``, ``record_stage``, ``flush``.
+    ``blur_delay``, ``bin_delay``, ``brief_in``, ``start_stage``, ``moments_delay``, ``flush``.
+
+    ``brief_in`` is the stage at which the blurred column of a beat reaches the descriptor
+    engines; the beat at ``start_stage`` (= ``brief_in``) 15 columns left of a keypoint and
+    21 rows below it carries the patch's first column, so the keypoint starts there; its
+    moments are tagged ``moments_delay`` stages later (at stage 1, 15 columns right of it), and
+    its bin reaches the engines ``bin_delay`` stages after the CORDIC, with the patch's
+    next-to-last column (the engine takes the bin before the patch is complete).
     """
     l_cordic = cordic(config)
     # A tag injected at stage 1 leaves the CORDIC after MOMENTS + l_cordic en-cycles; the patch
-    # of the same centre is at the BRIEF input (stage brief_in) with the beat 6 columns later.
+    # column of the same centre 17 columns right of it is at the engines (stage brief_in) with
+    # the beat 5 columns after the tag's (the last column, 18 right, comes a beat later).
     lag = DESCRIPTION_OFFSET - _moments.RADIUS
-    blur_delay = max(0, MOMENTS + l_cordic - (lag + LINE_BUFFER + GAUSSIAN))
+    blur_delay = max(0, MOMENTS + l_cordic + 1 - (lag + LINE_BUFFER + GAUSSIAN))
     brief_in = LINE_BUFFER + GAUSSIAN + blur_delay + LINE_BUFFER
-    bin_delay = (lag + brief_in - 1) - (MOMENTS + l_cordic)
+    bin_delay = (lag + brief_in - 2) - (MOMENTS + l_cordic)
     assert bin_delay >= 0
+    # The start (patch column x - 18, beat x - 15 at brief_in) precedes the moments tag (beat
+    # x + 15 at stage 1) by 31 - brief_in en-cycles.
+    moments_delay = 2 * _moments.RADIUS + 1 - brief_in
+    assert moments_delay >= 0
     if config.blur_before_fast:
         fast_stage = brief_in + WINDOW + FAST
         fast_offset = 6
@@ -66,11 +86,10 @@ def timing(config):
         fast_stage = LINE_BUFFER + WINDOW + FAST
         fast_offset = 3
     candidate_stage = fast_stage + LINE_BUFFER + WINDOW + NMS
-    record_stage = brief_in + BRIEF
     return {
         "fast_stage": fast_stage, "fast_offset": fast_offset,
         "candidate_stage": candidate_stage, "candidate_offset": fast_offset + 1,
         "blur_delay": blur_delay, "bin_delay": bin_delay,
-        "brief_in": brief_in, "record_stage": record_stage,
-        "flush": max(record_stage, candidate_stage) + 2,
+        "brief_in": brief_in, "start_stage": brief_in, "moments_delay": moments_delay,
+        "flush": max(brief_in, candidate_stage) + 2,
     }

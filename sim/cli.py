@@ -9,9 +9,11 @@ cocotb scoreboard on a configuration and images (:mod:`orbacc.sim.regress`; exit
 a mismatch), ``orbacc report`` writes the report of a sweep (:mod:`orbacc.sim.report`); the
 other subcommands are ``cycles``, ``synth``, ``sweep`` and ``eval``.
 
-Backends are looked up in :data:`BACKENDS`; a simulator runner adds itself with
+Backends are looked up in :data:`BACKENDS`; :func:`build_parser` adds the simulators'
+(:func:`orbacc.sim.backends.cli_backends`), and another runner adds itself with
 :func:`register_backend` (or by adding a :class:`Backend` to the dictionary) before
-:func:`main` builds the parser.
+:func:`main` builds the parser. The CLI is the one module that imports every workflow; none of
+them imports it (``tb/test_cli.py`` checks the direction of every import of the package).
 
 Bad input (a missing or undecodable image, a size that does not match the configuration, a bad
 ``--set`` or configuration file, an output that cannot be written, a bad argument) prints exactly
@@ -35,7 +37,8 @@ from orbacc.model import extract as model_extract
 from orbacc.model import reference
 
 from .build import check_buildable
-from .files import write_atomic
+from .errors import UsageError
+from .files import prepare_output, write_atomic
 from .images import SKIMAGE_NAMES, ImageError, load_image
 
 __all__ = ["main", "build_parser", "Backend", "BACKENDS", "register_backend", "UsageError",
@@ -43,10 +46,6 @@ __all__ = ["main", "build_parser", "Backend", "BACKENDS", "register_backend", "U
 
 PROG = "orbacc"
 EXIT_USAGE = 2
-
-
-class UsageError(Exception):
-    """Bad input found by the CLI itself; its message is shown as one line."""
 
 
 # -- backends ---------------------------------------------------------------------------------
@@ -162,8 +161,11 @@ def _add_config_arguments(parser):
 
 def build_parser():
     """Build the argument parser (backend choices are read from :data:`BACKENDS` now)."""
-    from . import backends          # the simulator backends add themselves (verilator, icarus)
-    backends.register()
+    from . import backends          # the simulator backends (verilator, icarus)
+    backends.register()             # also those of orbacc.model.ORB, which eval may use
+    for name, text, run, extras, cycles_run in backends.cli_backends():
+        register_backend(name, run, text, extras)
+        register_cycle_backend(name, cycles_run, text)
     parser = _Parser(prog=PROG, description="ORB feature-extraction accelerator generator.")
     parser.add_argument("--version", action="version", version=f"{PROG} {_version()}")
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
@@ -363,7 +365,7 @@ def _cycles(args):
         raise UsageError(f"image {args.image} is {w}x{h} but the configuration is "
                          f"{config.width}x{config.height}; add --set width={w} --set height={h}")
     if json_out is not None:
-        _prepare_output(json_out)
+        prepare_output(json_out)
     if note:
         print(f"{PROG} cycles: note: {args.image}: {note}", file=sys.stderr)
     beats = video.beats_of(image) * args.frames
@@ -488,19 +490,6 @@ def draw_overlay(image, features, caption, angle_bins=None):
     return out
 
 
-def _prepare_output(path):
-    """Create the parent directories of an output file now, before the run."""
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except (FileExistsError, NotADirectoryError):
-        blocker = next(p for p in reversed(path.parents) if p.exists() and not p.is_dir())
-        raise UsageError(f"cannot write {str(path)!r}: {str(blocker)!r} is not a directory") from None
-    except OSError as e:
-        raise UsageError(f"cannot create the directory of {str(path)!r}: {e.strerror or e}") from None
-    if path.is_dir():
-        raise UsageError(f"output {str(path)!r} is a directory")
-
-
 def _write_atomic(path, data):
     """:func:`orbacc.sim.files.write_atomic`, a failure as one :class:`UsageError` line."""
     try:
@@ -524,7 +513,7 @@ def _detect(args):
                          f"{config.width}x{config.height}; add --set width={w} --set height={h}")
     for path in (json_out, args.overlay):
         if path is not None:
-            _prepare_output(path)
+            prepare_output(path)
     if note:
         print(f"{PROG} detect: note: {args.image}: {note}", file=sys.stderr)
 

@@ -1,4 +1,8 @@
-"""Files of every workflow: the one atomic writer and the one content hash.
+"""Files of every workflow: the cache folder, outputs, the one atomic writer and the one hash.
+
+:func:`cache_root` is the folder of every cached build and result; :func:`prepare_output`
+makes the folder of an output before a run, so that a bad path is one line before minutes of
+work.
 
 :func:`write_atomic` writes through a temporary file in the same folder and ``os.replace``, so
 that a reader (another pytest-xdist worker, a sweep worker, a user's script) never sees half a
@@ -16,7 +20,43 @@ import os
 import secrets
 from pathlib import Path
 
-__all__ = ["write_atomic", "write_if_changed", "digest", "sha256", "file_sha256"]
+from .errors import UsageError
+
+__all__ = ["CACHE_ENV", "cache_root", "prepare_output", "write_atomic", "write_if_changed",
+           "digest", "sha256", "file_sha256"]
+
+#: Environment variable naming the cache folder of the builds.
+CACHE_ENV = "ORBACC_CACHE"
+
+
+def cache_root():
+    """Folder of the cached builds and results: ``$ORBACC_CACHE``, else
+    ``$XDG_CACHE_HOME/orbacc``, else ``~/.cache/orbacc``."""
+    if os.environ.get(CACHE_ENV):
+        return Path(os.environ[CACHE_ENV]).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "orbacc"
+
+
+def prepare_output(path):
+    """Create the folders of the output file ``path`` now, before a run that would write it.
+
+    Raises
+    ------
+    orbacc.sim.errors.UsageError
+        One line, if the folder cannot be made or ``path`` is a folder.
+    """
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        blocker = next(p for p in reversed(path.parents) if p.exists() and not p.is_dir())
+        raise UsageError(f"cannot write {str(path)!r}: {str(blocker)!r} is not a directory") from None
+    except OSError as e:
+        raise UsageError(f"cannot create the directory of {str(path)!r}: {e.strerror or e}") from None
+    if path.is_dir():
+        raise UsageError(f"output {str(path)!r} is a directory")
+    return path
 
 
 def write_atomic(path, data):

@@ -10,11 +10,11 @@ from orbacc.hw.top import OrbTop, timing
 from orbacc.model import cycles, records
 
 from . import verilog
+from .build import TOP_NAME
 from .ports import read_ports
 
 __all__ = ["TOP_NAME", "verilog_text", "manifest"]
 
-TOP_NAME = "orbacc_top"
 _DIRECTIONS = {"input": "in", "output": "out", "inout": "inout"}
 
 

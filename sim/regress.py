@@ -45,8 +45,8 @@ import numpy as np
 
 from orbacc.model import ConfigError, OrbConfig
 
-from .build import check_buildable
-from .files import digest, file_sha256, write_if_changed
+from .build import check_buildable, design_stamp
+from .files import cache_root, digest, file_sha256, prepare_output, write_if_changed
 
 __all__ = ["RegressError", "Mismatch", "RegressResult", "default_frames", "load_frames",
            "prepare_ip", "regress", "write_junit", "add_arguments", "run", "DEFAULT_IMAGES"]
@@ -235,8 +235,8 @@ def prepare_ip(config=None, sim="verilator", *, ip_dir=None, waves=False, note=N
     else:
         from . import ip
 
-        stamp = backends._design_stamp(config)
-        src = backends.cache_root() / f"ip-src-{stamp[:16]}"
+        stamp = design_stamp(config)
+        src = cache_root() / f"ip-src-{stamp[:16]}"
         done = src / "design.stamp"
         if not (done.is_file() and done.read_text() == stamp):
             if note:
@@ -248,7 +248,7 @@ def prepare_ip(config=None, sim="verilator", *, ip_dir=None, waves=False, note=N
         waivers = src / f"{manifest['name']}_waivers.vlt"
         generated = time.perf_counter() - started
     key = digest(sim, str(int(waves)), top, files=[*files, waivers])[:16]
-    build_dir = backends.cache_root() / f"ip-{sim}{'-waves' if waves else ''}-{key}"
+    build_dir = cache_root() / f"ip-{sim}{'-waves' if waves else ''}-{key}"
     # The build compiles copies in its own folder: the same Verilog from another folder is the
     # same build (Verilator would otherwise redo it for the new paths).
     copies = []
@@ -486,8 +486,7 @@ def run(args, config, usage_error):
     if args.frames is not None and args.frames < 1:
         raise usage_error(f"--frames must be at least 1, not {args.frames}")
     if args.junit is not None:
-        from .cli import _prepare_output
-        _prepare_output(args.junit)
+        prepare_output(args.junit)
     try:
         if args.ip is not None:
             config = prepare_ip(None, args.sim, ip_dir=args.ip)["config"]

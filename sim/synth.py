@@ -73,8 +73,8 @@ both
 =================  ============================================================================
 
 Cache. A result is stored as JSON in ``<folder>/<target>-<key>.json``, ``<folder>`` being
-``cache_dir`` or ``orbacc.sim.backends.cache_root() / "synth"``; ``key`` hashes the target,
-the design (:func:`orbacc.sim.backends._design_stamp` of the configuration, which covers the
+``cache_dir`` or ``orbacc.sim.files.cache_root() / "synth"``; ``key`` hashes the target,
+the design (:func:`orbacc.sim.build.design_stamp` of the configuration, which covers the
 sources of ``orbacc.hw`` and ``orbacc.model`` and the Amaranth version, or the Verilog text
 itself), the versions of the tool packages, the Yosys script, nextpnr's arguments (none with
 ``pnr=False``) and :data:`CACHE_VERSION` (the parsing). A hit returns the stored dict with
@@ -94,9 +94,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from .backends import TOPLEVEL, _design_stamp, cache_root
-from .build import check_buildable
-from .files import sha256, write_if_changed
+from .build import TOP_NAME as TOPLEVEL
+from .build import check_buildable, design_stamp
+from .errors import UsageError
+from .files import cache_root, prepare_output, sha256, write_if_changed
 from .ports import read_ports
 
 __all__ = ["TARGETS", "DEVICES", "ECP5_FREQ_MHZ", "SEED", "CACHE_VERSION", "SynthError",
@@ -564,7 +565,7 @@ def _nextpnr_version(command):
 
 
 def cache_dir_default():
-    """Folder of the cached results: ``orbacc.sim.backends.cache_root() / "synth"``."""
+    """Folder of the cached results: ``orbacc.sim.files.cache_root() / "synth"``."""
     return cache_root() / "synth"
 
 
@@ -795,7 +796,7 @@ def synthesize(config, target, *, cache_dir=None, force=False, log=None, timeout
 
 def _core_design(config):
     """The design part of the cache key of the core of ``config`` (:func:`synthesize`)."""
-    return "core:" + _design_stamp(config)
+    return "core:" + design_stamp(config)
 
 
 def cached_result(config, target, *, cache_dir=None, pnr=True):
@@ -859,22 +860,15 @@ def run(args, config):
     """Synthesize ``config`` as ``args`` say (:func:`add_arguments`); print :func:`summary`.
 
     Returns 0, or 1 after one line on stderr when a tool failed. A JSON or log file that
-    cannot be created raises ``orbacc.sim.cli.UsageError``; a configuration the core is not
-    built for raises ``orbacc.model.ConfigError`` (both exit status 2 in ``orbacc.sim.cli``).
+    cannot be created raises :class:`orbacc.sim.errors.UsageError`; a configuration the core
+    is not built for raises ``orbacc.model.ConfigError`` (both exit status 2 in
+    ``orbacc.sim.cli``).
     """
-    from .cli import UsageError
-
     out = args.synth_json
     to_stdout = out is not None and str(out) == "-"
     for path in ([] if out is None or to_stdout else [out]) + (
             [args.synth_log] if args.synth_log is not None else []):
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as e:
-            raise UsageError(f"cannot create the directory of {str(path)!r}: "
-                             f"{e.strerror or e}") from None
-        if path.is_dir():
-            raise UsageError(f"output {str(path)!r} is a directory")
+        prepare_output(path)
     try:
         result = synthesize(config, args.target, force=args.force, log=args.synth_log,
                             pnr=getattr(args, "pnr", True))

@@ -402,3 +402,49 @@ def test_unwritable_output(tmp_path, capsys, monkeypatch):
                          "--json", out)
     assert_one_error(status, err, "cannot write", "Permission denied")
     assert list(tmp_path.iterdir()) == []
+
+
+#: The workflows of ``orbacc.sim``, lowest first: a module imports modules of its own room or
+#: of a room listed before it, never one after it (the CLI, last, imports them all).
+ROOMS = {
+    "shared": {"errors", "files", "build", "ports", "images"},
+    "generate": {"verilog", "generator", "ip"},
+    "simulate": {"runner", "cocotb_core", "backends", "regress"},
+    "synthesis": {"synth"},
+    "research": {"sweep", "report", "plots", "evaluate"},
+    "cli": {"cli"},
+}
+
+
+def _sim_imports(path):
+    """Modules of ``orbacc.sim`` that the file imports, at its top or inside functions."""
+    import ast
+
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom):
+            module = node.module or ""
+            if node.level == 1 or module.startswith("orbacc.sim"):
+                parts = module.split(".")[2:] if module.startswith("orbacc.sim") else [module]
+                if parts and parts[0]:
+                    found.add(parts[0])
+                else:
+                    found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.Import):
+            found.update(alias.name.split(".")[2] for alias in node.names
+                         if alias.name.startswith("orbacc.sim."))
+    return found
+
+
+def test_workflows_import_one_way():
+    """Every module of ``sim/`` is in a room of :data:`ROOMS`, and no import goes up: the
+    shared modules import no workflow, generation no simulator, no workflow the CLI."""
+    from pathlib import Path
+
+    sim = Path(cli.__file__).parent
+    modules = {p.stem for p in sim.glob("*.py")} - {"__init__"}
+    rank = {m: k for k, room in enumerate(ROOMS.values()) for m in room}
+    assert modules == set(rank), f"modules without a room: {sorted(modules - set(rank))}"
+    upward = [f"{m} -> {d}" for m in sorted(modules) for d in sorted(_sim_imports(sim / f"{m}.py"))
+              if d in rank and rank[d] > rank[m]]
+    assert upward == []

@@ -1,0 +1,64 @@
+"""Descriptor engines: which kept keypoints get a description (the model of ``hw/engine.py``).
+
+The core describes keypoints with a pool of ``config.engines`` engines. An engine copies a
+keypoint's patch as its 37 columns stream by, starting with the blurred column 18 left of the
+keypoint (:data:`orbacc.model.timing.ENGINE_COLUMNS` beats of the stream, one column each),
+then evaluates the 256 point pairs on its own. A keypoint *starts* in the beat of its patch's
+first column; the stream beats of one frame are its pixels in raster order, so keypoint k of
+row y at column x starts at beat index ``s = y * width + x`` (up to a constant).
+
+**Rule.** Kept keypoints (``orbacc.model.cells.band_buffer``) are taken in raster order. A
+keypoint finds every engine busy and all of them still copying patches exactly when the
+``engines`` keypoints started last all started within the 36 beats before it (``s - s_j <= 36``:
+their patches are not yet complete, and no engine can become free without the stream moving
+on): it is *dropped* (not described, never sent) and counted in the footer's ``dropped``.
+Otherwise it is described; if every engine is busy but one of them is already evaluating, the
+input stalls until an engine is free, which changes only when things happen
+(:mod:`orbacc.model.cycles`), never the records.
+
+Keypoints of different rows start at least ``2 * border >= 42`` beats apart (a row of
+``width`` beats less the columns keypoints can take, ``width - 2 * border``), so only keypoints
+of one row copy patches at the same time: a drop needs more than ``engines`` kept keypoints
+within 37 columns of one row (strict 3 x 3 NMS allows 19). With the default 8 engines, bundled photographs at 640 x 480 drop none, except
+scikit-image's ``page`` (2 of 3,713 kept keypoints; ``docs/architecture.md``).
+"""
+
+import numpy as np
+
+from .timing import ENGINE_COLUMNS
+
+__all__ = ["started"]
+
+
+def started(y, x, config):
+    """Mask of the kept keypoints that an engine describes.
+
+    Parameters
+    ----------
+    y, x : arrays of int, shape (N,)
+        Kept keypoints of one frame (one level), raster order.
+    config : OrbConfig
+        Gives ``engines`` and ``width``.
+
+    Returns
+    -------
+    numpy.ndarray of bool, shape (N,)
+        False for the dropped keypoints (see the module docstring).
+    """
+    y, x = np.asarray(y, np.int64), np.asarray(x, np.int64)
+    keep = np.ones(len(y), bool)
+    e = config.engines
+    span = ENGINE_COLUMNS - 1
+    beat = y * config.width + x
+    # Only a run of more than `engines` keypoints less than 37 beats apart can drop one.
+    if len(beat) <= e or not np.any(beat[e:] - beat[:-e] <= span):
+        return keep
+    recent = []                                      # beats of the last `engines` started
+    for k, s in enumerate(beat.tolist()):
+        if len(recent) == e and s - recent[0] <= span:
+            keep[k] = False
+            continue
+        recent.append(s)
+        if len(recent) > e:
+            recent.pop(0)
+    return keep
