@@ -55,7 +55,7 @@ from cocotb.triggers import (ClockCycles, Event, ReadOnly, RisingEdge, SimTimeou
 from cocotb.utils import get_sim_time
 
 from orbacc.model import OrbConfig, extract, records
-from orbacc.sim.runner import cocotb_args, write_metrics
+from orbacc.sim.runner import Monitor, Task, cocotb_args, write_metrics
 
 __all__ = ["CLOCK_NS", "Beat", "load_frame", "LeanDriver", "LeanMonitor", "AxiDriver",
            "AxiMonitor", "CoreModel", "Scoreboard", "UnknownWatch", "CoreTB", "CycleDriver"]
@@ -132,30 +132,12 @@ def _pause_pattern(rng, duty, length=65536):
 
 # -- drivers ----------------------------------------------------------------------------------
 
-class _Task:
-    """start()/stop() of one coroutine."""
-
-    _task = None
-
-    def start(self):
-        """Start the coroutine."""
-        if self._task is not None:
-            raise RuntimeError(f"{type(self).__name__} already started")
-        self._task = cocotb.start_soon(self._run())
-
-    def stop(self):
-        """Stop the coroutine (signals keep their last values)."""
-        if self._task is not None:
-            self._task.cancel()
-            self._task = None
-
-
 def _write_thresholds(dut, pair):
     """Drive the run-time thresholds ``(high, low)``."""
     dut.threshold_high.value, dut.threshold_low.value = pair
 
 
-class LeanDriver(_Task):
+class LeanDriver(Task):
     """Streams frames into ``s_axis`` with the fewest handle accesses per cycle.
 
     Per cycle one edge await and one read of ``tready``; per accepted pixel one write of
@@ -239,7 +221,7 @@ class LeanDriver(_Task):
                 tuser.value = 1
 
 
-class AxiDriver(_Task):
+class AxiDriver(Task):
     """Streams frames into ``s_axis`` with cocotbext-axi's ``AxiStreamSource``: one
     ``AxiStreamFrame`` per line (so ``tlast`` ends each line), ``tuser`` on a frame's first
     pixel, and a pause generator for random ``tvalid`` gaps.
@@ -291,23 +273,20 @@ class AxiDriver(_Task):
 
 # -- monitors ---------------------------------------------------------------------------------
 
-class _Monitor(_Task):
+class _Monitor(Monitor):
+    """Hands each :class:`Beat` received to its callbacks."""
+
     def __init__(self, callbacks):
-        self._callbacks = list(callbacks)
+        super().__init__(callbacks)
         self.frame = 0
         self.beats = 0
-
-    def add_callback(self, callback):
-        """Call ``callback(beat)`` with each :class:`Beat` received."""
-        self._callbacks.append(callback)
 
     def _emit(self, tdata, tlast, cycle):
         beat = Beat(self.frame, tdata, tlast, cycle)
         self.beats += 1
         if tlast:
             self.frame += 1
-        for callback in self._callbacks:
-            callback(beat)
+        self._publish(beat)
 
 
 class LeanMonitor(_Monitor):
@@ -739,7 +718,7 @@ async def test_core_frames(dut):
                              f"{len(tb.received)} beats after {budget} cycles")
 
 
-class CycleDriver(_Task):
+class CycleDriver(Task):
     """Drives both ports cycle by cycle with the source rule of :mod:`orbacc.model.cycles`, and
     records when things happen, for a cycle-exact comparison with that model.
 

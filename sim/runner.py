@@ -15,7 +15,8 @@
 * **A JSON argument file.** The ``args`` mapping of :func:`run_cocotb` is written to
   ``args.json`` in the build folder and its path is put in the environment variable
   :data:`ARGS_ENV` of the simulator; the cocotb module reads it with :func:`cocotb_args`, and
-  may leave measurements for the caller with :func:`write_metrics`.
+  may leave measurements for the caller with :func:`write_metrics`. Its drivers and monitors
+  are :class:`Task` and :class:`Monitor` (start/stop of one coroutine, callbacks).
 * **Clear failures.** A failed build raises :class:`SimulatorBuildError` with the end of the
   build log; failed or missing cocotb tests raise :class:`CocotbTestFailure` with each failing
   test's message, parsed from the results file.
@@ -37,7 +38,8 @@ from pathlib import Path
 
 __all__ = ["SIMULATORS", "TIMESCALE", "VERILATOR_WAIVERS", "VERILATOR_MIN_VERSION", "ARGS_ENV", "REWRITE_ENV",
            "run_cocotb", "CocotbRun", "CocotbTestResult", "CocotbTestFailure", "SimulatorBuildError",
-           "setup_verilator", "simulator_versions", "cocotb_args", "write_metrics"]
+           "setup_verilator", "simulator_versions", "cocotb_args", "write_metrics", "Task",
+           "Monitor"]
 
 #: Simulators :func:`run_cocotb` drives.
 SIMULATORS = ("icarus", "verilator")
@@ -268,6 +270,45 @@ def write_metrics(metrics):
     path = Path(os.environ[ARGS_ENV]).with_name(_METRICS_FILE)
     old = json.loads(path.read_text()) if path.exists() else {}
     path.write_text(json.dumps({**old, **metrics}, indent=1, sort_keys=True))
+
+
+class Task:
+    """A part of a testbench (driver, monitor) that runs its coroutine ``_run()`` from
+    :meth:`start` until :meth:`stop`; the benches of the core and of the FAST PE share it."""
+
+    _task = None
+
+    def start(self):
+        """Start the coroutine."""
+        import cocotb          # the simulator's process only
+
+        if self._task is not None:
+            raise RuntimeError(f"{type(self).__name__} already started")
+        self._task = cocotb.start_soon(self._run())
+
+    def stop(self):
+        """Stop the coroutine (the signals it drove keep their last values)."""
+        if self._task is not None:
+            self._task.cancel()
+            self._task = None
+
+    async def _run(self):
+        raise NotImplementedError
+
+
+class Monitor(Task):
+    """A :class:`Task` that hands each transaction it samples to its callbacks."""
+
+    def __init__(self, callbacks=()):
+        self._callbacks = list(callbacks)
+
+    def add_callback(self, callback):
+        """Call ``callback(transaction)`` with each transaction sampled."""
+        self._callbacks.append(callback)
+
+    def _publish(self, transaction):
+        for callback in self._callbacks:
+            callback(transaction)
 
 
 # -- running --------------------------------------------------------------------------------------

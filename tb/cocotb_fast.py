@@ -42,7 +42,7 @@ from cocotb.triggers import Event, FallingEdge, RisingEdge, SimTimeoutError, wit
 from orbacc.model import OrbConfig
 from orbacc.model import fast as model_fast
 from orbacc.model.config import PIXEL_BITS
-from orbacc.sim.runner import cocotb_args, write_metrics
+from orbacc.sim.runner import Monitor, Task, cocotb_args, write_metrics
 
 #: Top module of the Verilog the runner builds.
 TOPLEVEL = "fast_top"
@@ -165,7 +165,7 @@ def _inputs(ring, centre, t_low, t_high):
 
 # -- driver ---------------------------------------------------------------------------------------
 
-class FastDriver:
+class FastDriver(Task):
     """Presents pixels to the PE, one per ``en`` beat, on the falling clock edge.
 
     Parameters
@@ -187,22 +187,8 @@ class FastDriver:
         self._pixels = list(pixels)
         self._rng = rng
         self._en_low, self._bubble = en_low, bubble
-        self._task = None
         self.log = logging.getLogger("cocotb.tb.fast.driver")
         self.accepted = 0
-
-    def start(self):
-        """Start driving."""
-        if self._task is not None:
-            raise RuntimeError("Driver already started")
-        self._task = cocotb.start_soon(self._run())
-
-    def stop(self):
-        """Stop driving (the inputs keep their last values)."""
-        if self._task is None:
-            raise RuntimeError("Driver never started")
-        self._task.cancel()
-        self._task = None
 
     @property
     def done(self):
@@ -237,33 +223,16 @@ class FastDriver:
 
 # -- monitors -------------------------------------------------------------------------------------
 
-class InputMonitor:
+class InputMonitor(Monitor):
     """Samples the PE's inputs at every rising edge with ``en = 1`` and hands a :class:`Beat` to
     each callback."""
 
     def __init__(self, dut, callbacks=()):
+        super().__init__(callbacks)
         self._clk = dut.clk
         self._en, self._valid = dut.en, dut.i_valid
         self._ring, self._centre, self._t_low, self._t_high = dut.ring, dut.centre, dut.t_low, dut.t_high
-        self._callbacks = list(callbacks)
-        self._task = None
         self.log = logging.getLogger("cocotb.tb.fast.input_monitor")
-
-    def add_callback(self, callback):
-        self._callbacks.append(callback)
-
-    def start(self):
-        """Start sampling."""
-        if self._task is not None:
-            raise RuntimeError("Monitor already started")
-        self._task = cocotb.start_soon(self._run())
-
-    def stop(self):
-        """Stop sampling."""
-        if self._task is None:
-            raise RuntimeError("Monitor never started")
-        self._task.cancel()
-        self._task = None
 
     def _sample(self):
         if not int(self._valid.value):
@@ -276,38 +245,19 @@ class InputMonitor:
         while True:
             await RisingEdge(self._clk)
             if int(self._en.value):
-                beat = self._sample()
-                for callback in self._callbacks:
-                    callback(beat)
+                self._publish(self._sample())
 
 
-class OutputMonitor:
+class OutputMonitor(Monitor):
     """Samples the PE's outputs after every rising edge and hands a :class:`Sample` to each
     callback; also counts the cycles it saw."""
 
     def __init__(self, dut, callbacks=()):
+        super().__init__(callbacks)
         self._clk, self._en = dut.clk, dut.en
         self._valid, self._corner, self._strong, self._score = dut.o_valid, dut.corner, dut.strong_, dut.score
-        self._callbacks = list(callbacks)
-        self._task = None
         self.log = logging.getLogger("cocotb.tb.fast.output_monitor")
         self.cycles = 0
-
-    def add_callback(self, callback):
-        self._callbacks.append(callback)
-
-    def start(self):
-        """Start sampling."""
-        if self._task is not None:
-            raise RuntimeError("Monitor already started")
-        self._task = cocotb.start_soon(self._run())
-
-    def stop(self):
-        """Stop sampling."""
-        if self._task is None:
-            raise RuntimeError("Monitor never started")
-        self._task.cancel()
-        self._task = None
 
     async def _run(self):
         while True:
@@ -316,9 +266,7 @@ class OutputMonitor:
             await FallingEdge(self._clk)
             self.cycles += 1
             output = FastOutput(int(self._corner.value), int(self._strong.value), int(self._score.value))
-            sample = Sample(en, int(self._valid.value), output)
-            for callback in self._callbacks:
-                callback(sample)
+            self._publish(Sample(en, int(self._valid.value), output))
 
 
 # -- model and checker ----------------------------------------------------------------------------
