@@ -49,7 +49,7 @@ PROOFS = [
     Proof("cells_axis", lambda: cells.CellsAxis(), "prove", 3, "PASS",
           "Cells m_axis: AXI4-Stream source rules, output FIFO never written when full; "
           "all inputs free (k-induction, unbounded)"),
-    Proof("cells_axis_false", lambda: cells.CellsAxis(false_property=True), "bmc", 8, "FAIL",
+    Proof("cells_axis_false", lambda: cells.CellsAxis(false_property=True), "bmc", 10, "FAIL",
           "deliberately false: m_axis.tvalid never high", "FALSE: m_axis.tvalid is never high"),
     Proof("cells_axis_cover", lambda: cells.CellsAxis(), "cover", 26, "PASS",
           "reachability: a footer sent, a stalled beat on m_axis, the output FIFO full"),
