@@ -2,8 +2,8 @@
 
 :func:`verilog_text` is Amaranth's text of the core; ``orbacc generate`` turns it into the IP
 folder of :mod:`orbacc.sim.ip` (plain names, a prefix, lint-clean Verilog) and extends
-:func:`manifest`, and the simulators build that folder too. Synthesis
-(:mod:`orbacc.sim.synth`) still reads Amaranth's text.
+:func:`manifest`; the simulators and synthesis (:mod:`orbacc.sim.synth`) take that Verilog
+too.
 """
 
 from orbacc.hw.top import OrbTop, timing

@@ -1,11 +1,14 @@
 """Synthesis reports of the generated core: resources on Xilinx UltraScale+ and ECP5, Fmax on ECP5.
 
-:func:`synthesize` generates the Verilog of a configuration (:mod:`orbacc.sim.generator`), runs
-Yosys on it for one of :data:`TARGETS` and, for ``ecp5``, places and routes the netlist with
-nextpnr-ecp5, then returns a JSON-ready dict of resource counts (and the achieved Fmax).
-:func:`synthesize_verilog` does the same for any Verilog text and top module (the tests use
-it on small components). :func:`summary` turns a result into one line; :func:`add_arguments`
-and :func:`run` are the pieces of an ``orbacc synth`` subcommand. ``docs/synthesis.md`` has the
+:func:`synthesize` takes the Verilog of a configuration that ``orbacc generate`` writes
+(:mod:`orbacc.sim.ip`), runs Yosys on it for one of :data:`TARGETS` and, for ``ecp5``, places
+and routes the netlist with nextpnr-ecp5, then returns a JSON-ready dict of resource counts
+(and the achieved Fmax). On a 64 x 64 core, UltraScale+, its LUT, flip-flop and carry counts
+are within 0.2 % of those of Amaranth's text as it is (12,208 against 12,212 LUTs, 14,429
+against 14,447 flip-flops; 22 MUXF7/8 against none; the same memories).
+:func:`synthesize_verilog` does the same for any Verilog text and top module (the tests use it
+on small components). :func:`summary` turns a result into one line; :func:`add_arguments` and
+:func:`run` are the pieces of an ``orbacc synth`` subcommand. ``docs/synthesis.md`` has the
 measured figures of the core.
 
 Flows (:func:`yosys_script`, :func:`nextpnr_args`; the tools are the PyPI packages
@@ -766,8 +769,10 @@ def synthesize(config, target, *, cache_dir=None, force=False, log=None, timeout
                pnr=True):
     """Synthesize the core of ``config`` (module ``orbacc_top``) for ``target``.
 
-    As :func:`synthesize_verilog` on :func:`orbacc.sim.generator.verilog_text` of the
-    configuration, with ``config`` (its ``to_dict()``) in the result; the cache key uses the
+    As :func:`synthesize_verilog` on the Verilog that ``orbacc generate`` writes for the
+    configuration (default name, inferred memories: :func:`orbacc.sim.ip.clean_verilog` of
+    :func:`orbacc.sim.generator.verilog_text`, its modules in one text), with ``config`` (its
+    ``to_dict()``) in the result; the cache key uses the
     design stamp of the configuration, so a hit does not even generate the Verilog.
     ``seconds`` includes the generation (``stage_seconds["generate"]``).
 
@@ -785,8 +790,11 @@ def synthesize(config, target, *, cache_dir=None, force=False, log=None, timeout
     check_buildable(config)
 
     def text():
-        from .generator import verilog_text            # Amaranth: imported only when needed
-        return verilog_text(config)
+        from . import generator, ip                    # Amaranth: imported only when needed
+
+        # The IP folder's Verilog (orbacc generate's defaults), all modules in one text.
+        clean = ip.clean_verilog(generator.verilog_text(config), "orbacc", top=TOPLEVEL)
+        return "".join(clean.modules.values())
 
     return synthesize_verilog(text, TOPLEVEL, target, cache_dir=cache_dir, force=force,
                               log=log, timeout=timeout, pnr=pnr,
