@@ -17,13 +17,14 @@ import numpy as np
 import pytest
 import skimage.data
 
-from orbacc.model import OrbConfig, extract
+from orbacc.model import OrbConfig, extract, records
 from orbacc.sim import cli, files
 from orbacc.sim.images import SKIMAGE_NAMES, ImageError, load_image
 
 SIZE = ["--set", "width=512", "height=512"]
 KEYPOINT_KEYS = {"x", "y", "score", "angle_bin", "strong", "level", "descriptor"}
-FOOTER_KEYS = {"keypoints", "strong", "weak", "candidates", "overflow", "errors"}
+#: Every backend writes the footer of the record layout, field for field.
+FOOTER_KEYS = set(records.FOOTER_FIELDS)
 HEX64 = re.compile(r"^[0-9a-f]{64}$")
 
 
