@@ -91,11 +91,15 @@ def test_generate_name_and_memories(tmp_path, capsys):
     assert main(["generate", "--set", *SMALL, "--name", "cam0", "--memories", "macro",
                  "-o", str(tmp_path)]) == 0
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "cam0_top" in err[0] and "10 memories macro" in err[0]
     m = json.loads((tmp_path / "manifest.json").read_text())
+    assert len(err) == 1 and "cam0_top" in err[0]
+    assert f"{len(m['memories'])} memories macro" in err[0]
     assert m["top"] == "cam0_top" and m["memories_style"] == "macro"
-    assert all(mem["module"].startswith("cam0_sram_") for mem in m["memories"])
-    assert {f"sram/{mem['module']}.v" for mem in m["memories"]} <= set(m["verilog"])
+    # SRAMs become macros; register files (asynchronous reads) and tables stay in the core.
+    srams = [mem for mem in m["memories"] if mem["kind"] == "sram"]
+    assert srams and all(mem["module"].startswith("cam0_sram_") for mem in srams)
+    assert all(mem["module"] is None for mem in m["memories"] if mem["kind"] != "sram")
+    assert {f"sram/{mem['module']}.v" for mem in srams} <= set(m["verilog"])
 
 
 @pytest.mark.parametrize("bad,message", [

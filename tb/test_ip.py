@@ -90,7 +90,7 @@ def test_names_are_plain_and_prefixed(folders):
     macro = folders["macro"]
     assert {p.parent.name for p in macro.verilog} == {"rtl", "sram"}
     assert sorted(p.stem for p in macro.verilog if p.parent.name == "sram") == \
-        sorted(m.module for m in macro.memories)
+        sorted(m.module for m in macro.memories if m.kind == "sram")
     assert all(m.module is None for m in folders["inferred"].memories)
 
 
@@ -193,7 +193,7 @@ def test_c_header_decodes_a_beat(folders, tmp_path):
     word = records.encode_keypoint(x=61, y=7, score=1234, angle_bin=5, strong=True, level=3,
                                    descriptor=desc)
     footer = records.encode_footer({"keypoints": 9, "strong": 4, "weak": 5, "candidates": 70000,
-                                    "overflow": 2, "errors": 5})
+                                    "overflow": 2, "errors": 5, "dropped": 3})
     beat = lambda w: ", ".join(str(b) for b in w.to_bytes(-(-records.BEAT_BITS // 8), "little"))
     program = textwrap.dedent(f"""\
         #include <stdio.h>
@@ -263,8 +263,11 @@ def test_manifest(folders):
     assert by_path["cam_top.cells.bank0"]["depth"] == config.band_depth
     assert all(m["bits"] == m["width"] * m["depth"] for m in macro["memories"])
     assert macro["memory_bits"] == sum(m["bits"] for m in macro["memories"])
-    assert {m["initial"] for m in macro["memories"]} == {"none"}
-    assert {m["initial"] for m in inferred["memories"]} == {"zeros"}
+    # A table keeps its contents in every style; the other memories start from nothing or zero.
+    assert {m["initial"] for m in macro["memories"] if m["kind"] != "rom"} == {"none"}
+    assert {m["initial"] for m in inferred["memories"] if m["kind"] != "rom"} == {"zeros"}
+    assert {m["initial"] for m in macro["memories"] + inferred["memories"]
+            if m["kind"] == "rom"} <= {"table"}
     assert macro["status"] == {name: {"lsb": f.offset, "bits": f.width,
                                       "meaning": ip.STATUS_MEANINGS[name]}
                                for name, f in status_layout(config)}
@@ -279,8 +282,11 @@ def test_initial_values(folders):
     macro = "".join(p.read_text() for p in folders["macro"].verilog)
     assert "initial " in inferred and " = 8'h" in inferred
     assert not re.search(r"^\s*reg [^;]*=", inferred + macro, re.M)
-    assert set(re.findall(r"^\s*initial (\w+)", macro, re.M)) <= \
+    assert set(re.findall(r"^\s*initial (\w+)", macro, re.M)) - {"begin"} <= \
         set(re.findall(r"\b(_settle_\d+)\b", macro))
+    # What an initial block still sets without initial values is a table's contents.
+    tables = {m.path.rsplit(".", 1)[1] for m in folders["macro"].memories if m.kind == "rom"}
+    assert set(re.findall(r"^\s*initial begin\n\s*(\w+)\[", macro, re.M)) <= tables
 
 
 # -- the transformations ----------------------------------------------------------------------
