@@ -140,7 +140,7 @@ def icarus_source(text):
     return "".join(out)
 
 
-def prepare_core(config, build_dir, sim="verilator", icarus_prune=True):
+def prepare_core(config, build_dir, sim="verilator", icarus_prune=True, note=None):
     """Write the Verilog of ``config`` into ``build_dir`` unless it is up to date.
 
     The Verilog is the IP folder of ``orbacc generate`` for the configuration (default name,
@@ -148,6 +148,8 @@ def prepare_core(config, build_dir, sim="verilator", icarus_prune=True):
     that what the simulators test is what users get. Only on Icarus with ``icarus_prune``
     False is it Amaranth's text as it is, ``orbacc_top.v`` (with its debug copies of view
     fields, about five times slower there).
+
+    ``note``, if given, is called with one line before a generation (which takes seconds).
 
     Returns
     -------
@@ -165,6 +167,8 @@ def prepare_core(config, build_dir, sim="verilator", icarus_prune=True):
     if (listed and all(p.exists() for p in listed) and stamp_path.exists()
             and stamp_path.read_text() == stamp):
         return listed, 0.0
+    if note:
+        note(f"generating the Verilog of the {config.width}x{config.height} core")
     started = time.perf_counter()
     stamp_path.unlink(missing_ok=True)
     if raw:

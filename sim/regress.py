@@ -45,7 +45,7 @@ import numpy as np
 
 from orbacc.model import ConfigError, OrbConfig
 
-from .build import check_buildable, design_stamp
+from .build import TOP_NAME, check_buildable, design_stamp
 from .files import cache_root, digest, file_sha256, prepare_output, write_if_changed
 
 __all__ = ["RegressError", "Mismatch", "RegressResult", "default_frames", "load_frames",
@@ -194,7 +194,8 @@ def prepare_ip(config=None, sim="verilator", *, ip_dir=None, waves=False, note=N
     """The Verilog to simulate and its build folder.
 
     Without ``ip_dir``, the IP folder of ``config`` (default name, inferred memories) is
-    written into ``<cache>/ip-src-<hash>`` (kept while the design is unchanged); with it, the
+    written into ``<cache>/ip-src-<hash>/ip`` (:func:`orbacc.sim.backends.prepare_core`, kept
+    while the design is unchanged); with it, the
     folder's own files are used. Either way the build compiles copies of them in
     ``<build folder>/src``, so that the same Verilog is the same build wherever it comes
     from.
@@ -211,7 +212,6 @@ def prepare_ip(config=None, sim="verilator", *, ip_dir=None, waves=False, note=N
     """
     from . import backends
 
-    started = time.perf_counter()
     if ip_dir is not None:
         ip_dir = Path(ip_dir)
         try:
@@ -233,20 +233,9 @@ def prepare_ip(config=None, sim="verilator", *, ip_dir=None, waves=False, note=N
                          f"simulating it as it is")
         generated = 0.0
     else:
-        from . import ip
-
-        stamp = design_stamp(config)
-        src = cache_root() / f"ip-src-{stamp[:16]}"
-        done = src / "design.stamp"
-        if not (done.is_file() and done.read_text() == stamp):
-            if note:
-                note(f"generating the Verilog of the {config.width}x{config.height} core")
-            folder = ip.write_ip(config, src)
-            done.write_text(stamp)
-        manifest = json.loads((src / "manifest.json").read_text())
-        top, files = manifest["top"], [src / f for f in manifest["verilog"]]
-        waivers = src / f"{manifest['name']}_waivers.vlt"
-        generated = time.perf_counter() - started
+        src = cache_root() / f"ip-src-{design_stamp(config)[:16]}"
+        files, generated = backends.prepare_core(config, src, note=note)
+        top, waivers = TOP_NAME, backends.core_waivers(files)
     key = digest(sim, str(int(waves)), top, files=[*files, waivers])[:16]
     build_dir = cache_root() / f"ip-{sim}{'-waves' if waves else ''}-{key}"
     # The build compiles copies in its own folder: the same Verilog from another folder is the
