@@ -11,27 +11,42 @@ Wrappers around one ``Cells`` for :data:`CONFIG` (64 x 64, cells of 16, four ban
   ``OrbTop`` (whose ``m_axis`` is this port) whatever the rest of the pipeline does.
 * :class:`CellsBuffers` -- under the contract of the top (assumptions, below): the candidate
   side keeps at most ``band_depth`` candidates per band and counts every admitted candidate
-  it does not keep as overflow; the band buffer never writes past ``band_depth``, never drops
-  an offered record, never writes into the bank being emitted and never reads past a band's
-  end; the event FIFO is never written when full (it never holds more than 2 events).
+  it does not keep as overflow; every dropped keypoint is counted, and at ``frame_done`` (and
+  in the event of the frame's last band, which the footer reads) admitted = started + dropped
+  + overflow. Every record is written, into the bank of **its own band** (the band its
+  keypoint started in) at its place in the band, below ``band_depth``, never into the bank
+  being emitted; at most one band is closing, and none at ``frame_done``; a band is queued
+  only with all the records of its started keypoints; emission never reads past a band's end;
+  the event FIFO is never written when full (it never holds more than 2 events; ``bounded``:
+  never more than 1 waiting).
 * :class:`FifoContract` -- the event FIFO alone: it behaves as a FIFO (what the k-induction
   of :class:`CellsBuffers` assumes of it).
 
 Contract assumed by :class:`CellsBuffers` (what ``OrbTop`` provides):
 
 * ``stall`` → no ``en`` and no ``frame_done`` (``VideoIn`` gates both; proved in
-  ``tb/formal/video.py``), and ``frame_done`` → no ``en`` (also proved there);
+  ``tb/formal/video.py``), ``frame_done`` → no ``en`` (also proved there), and ``frame_done``
+  → ``ending`` (``VideoIn`` raises ``ending`` in the state that sends ``frame_done``);
 * candidates arrive in raster order within a frame (``c_y`` does not decrease until
-  ``frame_done``), as NMS produces them;
-* a record arrives only for a kept candidate of its band: for each band of the frame, the
-  records so far are fewer than the candidates kept (``k_valid``) so far; and a record belongs
-  to the band of the last valid ``n_row`` of an earlier ``en`` cycle of the frame (the
-  description row of a record is the ``n_row`` of the beat before it).
+  ``frame_done``), as NMS produces them; the bands of the valid ``n_row`` of ``en`` cycles do
+  not decrease within a frame;
+* ``s_valid`` and ``d_valid`` come only with ``en``, never together, and only for a kept
+  candidate of the open band (the band of the last valid ``n_row`` of an earlier ``en``
+  cycle) that has not started or been dropped yet, and not in the ``en`` cycle whose
+  ``n_row`` opens the next band (that beat ends a row, where no keypoint starts: keypoints
+  lie inside the border, and a start is 15 columns right of the beat at the start stage).
+  Every kept candidate of a frame has started or been dropped by its ``frame_done``;
+* a record (``w_valid``, any cycle) comes only while a started keypoint has no record yet,
+  and records come in start order (so a record belongs to the oldest band with records to
+  come, the frame before's last band first); at most ``2 * engines + 1`` are outstanding.
+
+That at most one band is closing is *proved*, not assumed: the band after the open one would
+open the bank of the closing band, which is busy until that band is emitted.
 
 Internal signals are read by name through :class:`flow.Probe` (no change to the design).
 """
 
-from amaranth.hdl import Elaboratable, Fragment, Module, Signal
+from amaranth.hdl import Elaboratable, Fragment, Module, Mux, Signal
 from amaranth.lib.fifo import SyncFIFOBuffered
 from amaranth.utils import ceil_log2
 
@@ -299,8 +314,10 @@ class CellsBuffers(_CellsProof):
                 "accounting: the last band's event carries the frame's dropped and overflow")
 
         # -- band buffer --------------------------------------------------------------------------
-        wcount, closing_count, closing_left = probe["wcount"], probe["closing_count"], probe["closing_left"]
-        open_valid, open_band, open_bank = probe["open_valid"], probe["open_band"], probe["open_bank"]
+        wcount, closing_count = probe["wcount"], probe["closing_count"]
+        closing_left = probe["closing_left"]
+        open_valid, open_band = probe["open_valid"], probe["open_band"]
+        open_bank = probe["open_bank"]
         closing_bank = probe["closing_bank"]
         wports = [probe.submodule(f"bank{i}").write_ports[0] for i in range(2)]
         w_any = wports[0].en | wports[1].en
@@ -359,7 +376,8 @@ class CellsBuffers(_CellsProof):
                 "invariant: a closing band of the frame is the previous band")
         close = probe["close"]
         # (Follows from the invariants: a band is queued with every record of its keypoints.)
-        p.lemma(~close | ~closing_last | (late_left == 0), "band buffer: a band closes complete")
+        p.lemma(~close | Mux(closing_last, late_left == 0, prev_started == prev_recs),
+                "band buffer: a band closes complete")
 
         # -- banks and the event FIFO ------------------------------------------------------------
         count_lo = 1 + bank_bits

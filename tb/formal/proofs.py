@@ -55,15 +55,18 @@ PROOFS = [
           "reachability: a footer sent, a stalled beat on m_axis, the output FIFO full"),
     Proof("cells_buffers", lambda: cells.CellsBuffers(), "prove", 3, "PASS",
           "Cells candidate side, band buffer, banks and event FIFO under the top's contract: "
-          "<= band_depth kept per band, admitted = kept + overflow, wcount <= band_depth, every "
-          "record written, no write into the bank being emitted, reads below band_depth, event "
-          "FIFO never written when full and never holding more than 2 (k-induction, unbounded; "
-          "assumes the event FIFO's contract, see fifo_contract)"),
-    Proof("cells_buffers_false", lambda: cells.CellsBuffers(false_property=True), "prove", 6,
+          "<= band_depth kept per band, admitted = kept + overflow, every dropped keypoint "
+          "counted, admitted = started + dropped + overflow at frame_done and in the last "
+          "band's event, every record written into its own band's bank at its place (below "
+          "band_depth), at most one band closing, none at frame_done, no write into the bank "
+          "being emitted, reads below band_depth, event FIFO never written when full and never "
+          "holding more than 2 (k-induction, unbounded; assumes the event FIFO's contract, see "
+          "fifo_contract)"),
+    Proof("cells_buffers_false", lambda: cells.CellsBuffers(false_property=True), "bmc", 6,
           "FAIL", "deliberately false: a band never fills", "FALSE: a band never fills"),
     Proof("cells_banks", lambda: cells.CellsBuffers(bounded=True), "bmc", 16, "PASS",
           "the bank and event-FIFO properties of cells_buffers without assuming the FIFO "
-          "contract (asserted on the FIFO in place instead) (BMC)"),
+          "contract (asserted on the FIFO in place instead), and at most 1 event waiting (BMC)"),
     Proof("fifo_contract", lambda: cells.FifoContract(), "bmc", 12, "PASS",
           "the event FIFO (SyncFIFOBuffered, its width and depth 4) alone, inputs free: level "
           "counts the entries, r_data is the oldest (BMC)"),
@@ -73,8 +76,10 @@ PROOFS = [
           "bmc", 16, "FAIL", "deliberately false: a band never fills",
           "FALSE: a band never fills"),
     Proof("cells_banks_cover", lambda: cells.CellsBuffers(bounded=True), "cover", 10, "PASS",
-          "reachability within the BMC depth: full band, overflow, bank-busy stall, two bands "
-          "waiting, a band written while another is emitted, a footer"),
+          "reachability within the BMC depth: full band, overflow, dropped keypoint, bank-busy "
+          "stall, frame end waiting for a closing band, a record of the closing band while the "
+          "next is open, a record of a frame's last band in the next frame, a band waiting "
+          "while the next closes, a band written while another is emitted, a footer"),
     Proof("video", lambda: video.VideoProof(), "prove", 2, "PASS",
           "VideoIn s_axis sink and frame tracking, all inputs free: stall contract, every en "
           "is a pixel/padding/flush/held start, every accepted beat a pixel, held or dropped "
