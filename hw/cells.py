@@ -48,7 +48,10 @@ class Cells(wiring.Component):
     k_valid : Out(1)
         The candidate is kept (comb, valid with ``en``).
     s_valid : In(1)
-        A kept keypoint starts its description this cycle (in the band ``n_row`` opened).
+        A kept keypoint starts its description this cycle (in the band ``n_row`` opened). Never
+        in the ``en`` cycle in which ``n_row`` opens a band: then the beat at the start stage
+        ends a row, and keypoints start 15 columns right of theirs, inside the border (a start
+        there would count for the new band; ``tb/formal/cells.py`` assumes this).
     d_valid : In(1)
         A kept keypoint is dropped this cycle (no engine could take it), counted in the footer.
     w_valid, w_x, w_y, w_score, w_bin, w_strong, w_descriptor : In

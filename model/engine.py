@@ -19,7 +19,9 @@ input stalls until an engine is free, which changes only when things happen
 Keypoints of different rows start at least ``2 * border >= 42`` beats apart (a row of
 ``width`` beats less the columns keypoints can take, ``width - 2 * border``), so only keypoints
 of one row copy patches at the same time: a drop needs more than ``engines`` kept keypoints
-within 37 columns of one row (strict 3 x 3 NMS allows 19). With the default 8 engines, bundled photographs at 640 x 480 drop none, except
+within 37 columns of one row. Strict 3 x 3 NMS allows at most 19 there (two columns apart),
+so with ``engines >= 19`` nothing is ever dropped: the configuration to compare with OpenCV,
+which knows no engines, on dense frames. With the default 8 engines, bundled photographs at 640 x 480 drop none, except
 scikit-image's ``page`` (2 of 3,713 kept keypoints; ``docs/architecture.md``).
 """
 

@@ -112,7 +112,7 @@ def opencv_extract(image, config):
         bins = np.floor(angle * config.angle_bins / 360.0 + 0.5).astype(np.int32) % config.angle_bins
     else:
         bins = np.full(n, -1, np.int32)
-    footer = {"keypoints": n, "strong": n, "weak": 0, "candidates": n, "overflow": 0, "errors": 0}
+    footer = {"keypoints": n, "strong": n, "weak": 0, "candidates": n, "overflow": 0, "errors": 0, "dropped": 0}
     return Features(x=x, y=y, score=score, angle_bin=bins, strong=np.ones(n, bool), level=level,
                     descriptors=np.ascontiguousarray(desc), footer=footer, angle=angle)
 

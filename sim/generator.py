@@ -8,6 +8,7 @@ too.
 
 from orbacc.hw.top import OrbTop, timing
 from orbacc.model import cycles, records
+from orbacc.model import timing as model_timing
 
 from . import verilog
 from .build import TOP_NAME
@@ -46,9 +47,14 @@ def manifest(config, text, *, top=TOP_NAME):
                    "error_bits": {str(k): v for k, v in records.ERRORS.items()}},
         "pipeline": {
             **t,
-            "latency_cycles": t["record_stage"],
-            "latency_note": "en-cycles (accepted pixels or flush steps) from the pixel that "
-                            "completes a keypoint's patch to its record in the band buffer",
+            "latency_cycles": t["start_stage"] + model_timing.ENGINE_RESULT,
+            "latency_note": "from the pixel that completes a keypoint's patch to its record in "
+                            "the band buffer: start_stage en-cycles (accepted pixels or flush "
+                            "steps) to the descriptor engine, then engine_result_cycles clock "
+                            "cycles of evaluation",
+            "engines": config.engines,
+            "engine_result_cycles": model_timing.ENGINE_RESULT,
+            "engine_cycles_per_keypoint": model_timing.ENGINE_COLUMNS - 1 + model_timing.ENGINE_FREE,
             "cycles_per_frame": cycles.frame_period(config),
             "cycles_per_frame_note": "back to back, no stall: width*height + flush + 1",
             "footer_latency_cycles": cycles.footer_latency(config),
@@ -59,9 +65,14 @@ def manifest(config, text, *, top=TOP_NAME):
                                    "while m_axis__tready stays high; a sink that holds "
                                    "tready low delays the footer without bound",
             "throughput": "one pixel per cycle while the output takes every beat; the input "
-                          "stalls only for the flush after each frame, and when the bank of a "
-                          "band is still being emitted as the description reaches the band "
-                          "after next (possible only when m_axis__tready is low for long)",
+                          "stalls for the flush after each frame, while every descriptor engine "
+                          "is busy as a keypoint's patch begins (one engine takes a keypoint per "
+                          "engine_cycles_per_keypoint cycles; when all of them are still "
+                          "copying patches the keypoint is dropped instead, counted in the "
+                          "footer's dropped), at the end of a frame until the band before the "
+                          "last has its records, and when the bank of a band is still being "
+                          "emitted as the description reaches the band after next (possible "
+                          "only when m_axis__tready is low for long)",
             "band_rows": config.band_rows, "band_depth": config.band_depth,
             "keypoint_queue_depth": config.keypoint_queue_depth,
             "line_buffer_rows": {"raw": 37, "blurred": 37, "score": 3},

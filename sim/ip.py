@@ -134,6 +134,7 @@ class _Item:
     module: str = None     # instance: the module
     instance: str = None   # instance: its name
     connections: list = None  # instance: [(port, expression)]
+    contents: bool = False    # initial: a read-only memory's contents, kept in every style
 
     @property
     def text(self):
@@ -649,7 +650,7 @@ def _initial_values(module, keep):
                     out.append(_Item("initial", [f"  initial {item.name} = {decl.group(11)};"]))
                 continue
         if (item.kind == "initial" and not keep and len(item.lines) > 1
-                and item.lines[0] == "  initial begin"):
+                and item.lines[0] == "  initial begin" and not item.contents):
             continue                                    # a memory's contents
         out.append(item)
     module.items = out
@@ -789,7 +790,12 @@ class Memory:
     width, depth, address_bits : int
     initial : str
         ``"zeros"`` when the Verilog gives it initial contents (inferred, with initial
-        values), else ``"none"``.
+        values), ``"table"`` for a read-only memory's fixed contents, else ``"none"``.
+    kind : str
+        ``"sram"`` (one write port, one registered read port: what the macro style moves into
+        an SRAM module), ``"register file"`` (asynchronous read ports: LUT RAM on an FPGA,
+        flip-flops or a latch array in an ASIC flow) or ``"rom"`` (a table, no write port).
+        Only ``"sram"`` memories become macros; the others stay in the core's Verilog.
     """
 
     path: str
@@ -798,15 +804,23 @@ class Memory:
     depth: int
     address_bits: int
     initial: str
+    kind: str = "sram"
 
     @property
     def bits(self):
         return self.width * self.depth
 
     def to_dict(self):
-        return {"path": self.path, "module": self.module, "width": self.width,
-                "depth": self.depth, "address_bits": self.address_bits, "bits": self.bits,
-                "initial": self.initial,
+        common = {"path": self.path, "module": self.module, "kind": self.kind,
+                  "width": self.width, "depth": self.depth, "address_bits": self.address_bits,
+                  "bits": self.bits, "initial": self.initial}
+        if self.kind == "rom":
+            return {**common, "ports": [{"kind": "read", "clock": "rising edge",
+                                         "registered": True}]}
+        if self.kind == "register file":
+            return {**common, "ports": [{"kind": "write", "clock": "rising edge"},
+                                        {"kind": "read", "registered": False}]}
+        return {**common,
                 "ports": [{"kind": "write", "clock": "rising edge", "enable": "whole word"},
                           {"kind": "read", "clock": "rising edge", "registered": True,
                            "enable": True,
@@ -840,6 +854,24 @@ def _memories(module, paths, prefix, macro):
         reads = [(i, _READ.match(i.text)) for i in refers if i.kind == "always"
                  and _READ.match(i.text) and _READ.match(i.text).group(4) == name]
         where = f"memory {paths[module.name]}.{name}"
+        path = f"{paths[module.name]}.{name}"
+        assigns = [i for i in refers if i.kind == "assign"]
+        writers = [i for i in refers if i.kind == "always" and re.search(
+            rf"(?<![\w$]){re.escape(name)}\[.*\] <=", i.text)]
+        if not writers and init and len(init) + len(reads) + len(assigns) + sum(
+                1 for i in refers if i.kind == "always" and i not in [r for r, _ in reads]) \
+                == len(refers):
+            # A table: read-only, its contents are part of the design in every style.
+            init[0].contents = True
+            found.append((Memory(path=path, module=None, width=width, depth=depth,
+                                 address_bits=abits, initial="table", kind="rom"), None))
+            continue
+        if assigns and not reads:
+            # Asynchronous reads: a register file (LUT RAM), which no SRAM macro replaces.
+            found.append((Memory(path=path, module=None, width=width, depth=depth,
+                                 address_bits=abits, initial="zeros" if init else "none",
+                                 kind="register file"), None))
+            continue
         if len(init) + len(writes) + len(reads) != len(refers) or len(writes) != 1 \
                 or len(reads) != 1:
             raise IpError(f"{where}: the macro style takes one write port and one registered "
@@ -1002,7 +1034,7 @@ def clean_verilog(text, prefix="orbacc", *, memories="inferred", initial_values=
     clash = {m.module for m, _ in found if m.module} & {m.name for m in modules}
     if clash:
         raise IpError(f"SRAM modules {sorted(clash)} would have the names of modules of the core")
-    mems = tuple(m if initial_values or m.initial == "none" else
+    mems = tuple(m if initial_values or m.initial in ("none", "table") else
                  dataclasses.replace(m, initial="none") for m, _ in found)
     return CleanVerilog(
         top=new_top, modules={m.name: m.text() + "\n" for m in modules},
@@ -1031,6 +1063,7 @@ FOOTER_MEANINGS = {
     "candidates": "corners that passed NMS before the cell filter",
     "overflow": "records the band buffer could not hold (dropped, counted)",
     "errors": "error flags of the frame (below)",
+    "dropped": "kept keypoints that found every descriptor engine copying a patch (not sent)",
 }
 #: Short names of the footer's error flags, by bit (``orbacc.model.records.ERRORS``).
 ERROR_NAMES = {0: "BAD_LINE", 1: "EARLY_START", 2: "STRAY_PIXELS"}

@@ -1,10 +1,12 @@
 """The cell filter and band buffer (``hw/cells.py``) against ``model.cells.select``.
 
 The top's timing is reproduced in the testbench: at the beat of position (x, y) the candidate
-at (x - 4, y - 4) arrives, and the record of a kept keypoint (kx, ky) at the beat
-(kx + 21, ky + 21), as the description does; ``n_row`` is the description row of the next
-beat. Candidates are dense random sets (any positions inside the border, random strong flags),
-so band overflow, all-weak cells and the bank stall are exercised.
+at (x - 4, y - 4) arrives, a kept keypoint (kx, ky) starts (or, at random, is dropped) at the
+beat (kx - 15, ky + 21), as at the descriptor engines, and its record comes a random number of
+clock cycles later (40 to 400, in start order, whether or not the pipeline advances); ``n_row``
+is the start row of the next beat. Candidates are dense random sets (any positions inside the
+border, random strong flags), so band overflow, all-weak cells, bands that close long after
+their successor opened and the bank stall are exercised.
 """
 
 import numpy as np
@@ -26,9 +28,10 @@ def _candidates(config, rng, density):
     return ys, xs, rng.integers(1, 255, len(ys)), rng.random(len(ys)) < 0.3
 
 
-def _simulate(config, frames, ready):
+def _simulate(config, frames, ready, rng):
     dut = Cells(config)
     out = []
+    dropped_all = []
 
     async def bench(ctx):
         cycle = 0
@@ -37,6 +40,8 @@ def _simulate(config, frames, ready):
                     for y, x, s, st in zip(ys, xs, score, strong)}
             kept = {}
             beats = []
+            dropped = set()
+            pending = []                 # (cycle, record) of started keypoints, in order
             # Virtual beats: the frame, then a flush row (y = H) as the video input makes.
             positions = [(x, y) for y in range(H) for x in range(W)] + [(x, H) for x in range(40)]
             i = 0
@@ -45,28 +50,45 @@ def _simulate(config, frames, ready):
                 x, y = positions[min(i, len(positions) - 1)]
                 nx, ny = positions[min(i + 1, len(positions) - 1)]
                 c = cand.get((y - NMS, x - NMS)) if not done else None
-                r = kept.get((y - DESC, x - DESC)) if not done else None
+                k = kept.get((y - DESC, x + 15)) if not done else None
+                r = pending[0][1] if pending and pending[0][0] <= cycle else None
                 ctx.set(dut.c_valid, c is not None)
                 ctx.set(dut.c_x, max(x - NMS, 0)); ctx.set(dut.c_y, max(y - NMS, 0))
                 ctx.set(dut.c_score, c[0] if c else 0); ctx.set(dut.c_strong, c[1] if c else 0)
                 ctx.set(dut.w_valid, r is not None)
-                ctx.set(dut.w_x, max(x - DESC, 0)); ctx.set(dut.w_y, max(y - DESC, 0))
-                ctx.set(dut.w_score, r[0] if r else 0); ctx.set(dut.w_strong, r[1] if r else 0)
-                ctx.set(dut.w_bin, (x * 7 + y) % config.angle_bins)
-                ctx.set(dut.w_descriptor, (x << 128) | (y << 64) | x * y)
+                rx, ry, rs, rst = r if r else (0, 0, 0, 0)
+                ctx.set(dut.w_x, rx); ctx.set(dut.w_y, ry)
+                ctx.set(dut.w_score, rs); ctx.set(dut.w_strong, rst)
+                ctx.set(dut.w_bin, ((rx + DESC) * 7 + ry + DESC) % config.angle_bins)
+                ctx.set(dut.w_descriptor, (rx << 128) | (ry << 64) | rx * ry)
                 ctx.set(dut.n_row, ny - DESC if ny < H else -1)
-                ctx.set(dut.frame_done, done and not getattr(bench, "sent", False))
+                ending = done and not getattr(bench, "sent", False)
+                ctx.set(dut.ending, ending)
+                drop = k is not None and rng.random() < 0.1
                 rdy = ready(cycle)
                 ctx.set(dut.m_axis.tready, rdy)
                 await ctx.delay(1e-9)
                 stall = ctx.get(dut.stall)
                 en = not stall and not done
                 ctx.set(dut.en, en)
+                # As the video input: frame_done waits while the band buffer stalls.
+                ctx.set(dut.frame_done, ending and not stall)
+                ctx.set(dut.s_valid, en and k is not None and not drop)
+                ctx.set(dut.d_valid, en and k is not None and drop)
                 if done and not stall:
                     bench.sent = True
                 await ctx.delay(1e-9)
                 if en and c is not None and ctx.get(dut.k_valid):
                     kept[(y - NMS, x - NMS)] = c
+                if r is not None:
+                    pending.pop(0)
+                if en and k is not None:
+                    if drop:
+                        dropped.add((y - DESC, x + 15))
+                    else:
+                        due = max(cycle + int(rng.integers(40, 400)),
+                                  pending[-1][0] + 1 if pending else 0)
+                        pending.append((due, (x + 15, y - DESC, k[0], k[1])))
                 if rdy and ctx.get(dut.m_axis.tvalid):
                     beats.append((ctx.get(dut.m_axis.tdata), ctx.get(dut.m_axis.tlast)))
                 await ctx.tick()
@@ -75,13 +97,14 @@ def _simulate(config, frames, ready):
                 assert cycle < 100000, "the band buffer stopped"
             bench.sent = False
             out.append(beats)
+            dropped_all.append(dropped)
 
     bench.sent = False
     sim = Simulator(dut)
     sim.add_clock(1e-8)
     sim.add_testbench(bench)
     sim.run()
-    return out
+    return out, dropped_all
 
 
 @pytest.mark.parametrize("cell_size,capacity,density,ready_duty", [
@@ -98,9 +121,10 @@ def test_cells_against_model(cell_size, capacity, density, ready_duty):
     if cell_size == 0:                   # without cells NMS ran at threshold_high: all strong
         frames = [(y, x, s, np.ones_like(st)) for y, x, s, st in frames]
     pattern = rng.random(100000) < ready_duty
-    for (ys, xs, score, strong), beats in zip(frames, _simulate(config, frames,
-                                                                lambda c: bool(pattern[c % len(pattern)]))):
+    outs, dropped = _simulate(config, frames, lambda c: bool(pattern[c % len(pattern)]), rng)
+    for (ys, xs, score, strong), beats, gone in zip(frames, outs, dropped):
         survive, overflow = cells.select(ys, xs, strong, config)
+        survive &= np.array([(int(y), int(x)) not in gone for y, x in zip(ys, xs)], bool)
         keypoints, footer = records.decode(beats)
         assert [(k["x"], k["y"], k["score"], k["strong"]) for k in keypoints] == \
             [(int(x), int(y), int(s), bool(st))
@@ -110,4 +134,4 @@ def test_cells_against_model(cell_size, capacity, density, ready_duty):
             [((k["x"] + DESC) * 7 + k["y"] + DESC) % 8 for k in keypoints]
         assert footer == {"keypoints": int(survive.sum()), "strong": int(strong[survive].sum()),
                           "weak": int((~strong[survive]).sum()), "candidates": len(ys),
-                          "overflow": overflow, "errors": 0}
+                          "overflow": overflow, "errors": 0, "dropped": len(gone)}

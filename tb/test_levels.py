@@ -156,7 +156,7 @@ def test_level_sizes_are_cv2_orbs_more(w, s, lv):
 
 def test_fast_on_the_pyramid_is_cv2_orbs_keypoints():
     img = photo("astronaut")
-    config = OrbConfig(levels=4, cell_size=0, threshold_low=20)
+    config = OrbConfig(levels=4, cell_size=0, threshold_low=20, engines=19)
     kps = make_orb(4).detect(img, None)
     levels = per_level(kps, config)
     assert [len(levels[lv][2]) for lv in range(4)] == [1256, 913, 710, 567]
@@ -193,7 +193,7 @@ ORACLE = [(name, n) for name in PHOTOS for n in LEVELS]
 def plain(img, levels, s=1.2, t=20, **kw):
     h, w = img.shape
     return OrbConfig(width=w, height=h, cell_size=0, threshold_high=t, threshold_low=t,
-                     levels=levels, scale_factor=s, **kw)
+                     levels=levels, scale_factor=s, **{"engines": 19, **kw})
 
 
 @functools.cache
@@ -324,7 +324,8 @@ CELL_CASES = [("astronaut", 4, None), ("astronaut", 8, 24), ("coffee", 4, None),
 def test_cells_per_level_are_the_plain_rule(name, levels, capacity):
     img = photo(name)
     h, w = img.shape
-    config = OrbConfig(width=w, height=h, levels=levels, band_capacity=capacity)
+    # 19 engines: nothing dropped, so the plain rule is the whole story.
+    config = OrbConfig(width=w, height=h, levels=levels, band_capacity=capacity, engines=19)
     f = extract(img, config)
     pyr = cv_pyramid(img, config)
     assert set(f.footer) == set(pipeline.LEVEL_COUNTS) | {"errors"} | {
@@ -411,7 +412,8 @@ def test_order_is_release_row_then_level_then_raster(overrides):
 def test_one_level_is_unchanged_and_level_zero_does_not_depend_on_levels():
     img = photo("camera")
     one = extract(img, OrbConfig(width=512, height=512))
-    assert list(one.footer) == ["keypoints", "strong", "weak", "candidates", "overflow", "errors"]
+    assert list(one.footer) == ["keypoints", "strong", "weak", "candidates", "overflow", "errors",
+                                "dropped"]
     assert (one.level == 0).all()
     many = extract(img, OrbConfig(width=512, height=512, levels=4))
     zero = many.level == 0

@@ -56,10 +56,16 @@ def photos():
     return {name: photo(name) for name in IMAGES}
 
 
+#: Enough descriptor engines that none can be dropped (strict 3 x 3 NMS puts at most 19
+#: keypoints within the 37 columns of one patch): OpenCV knows no engines.
+NO_DROPS = {"engines": 19}
+
+
 def plain_config(img, t, **kw):
     """Configuration of the image's size with the cell filter off (plain FAST at ``t``)."""
     h, w = img.shape
-    return OrbConfig(width=w, height=h, cell_size=0, threshold_high=t, threshold_low=t, **kw)
+    return OrbConfig(width=w, height=h, cell_size=0, threshold_high=t, threshold_low=t,
+                     **{**NO_DROPS, **kw})
 
 
 def make_orb(t):
@@ -573,7 +579,7 @@ def cell_problems(draw):
     cap = draw(st.one_of(st.none(), st.integers(1, 40)))
     flat = sorted(draw(st.lists(st.integers(0, w * h - 1), unique=True, max_size=200)))
     strong = draw(st.lists(st.booleans(), min_size=len(flat), max_size=len(flat)))
-    cfg = OrbConfig(width=w, height=h, cell_size=cs, band_capacity=cap)
+    cfg = OrbConfig(width=w, height=h, cell_size=cs, band_capacity=cap, **NO_DROPS)
     y = np.array([p // w for p in flat], np.int32)
     x = np.array([p % w for p in flat], np.int32)
     return cfg, y, x, np.array(strong, bool)
@@ -618,7 +624,7 @@ def test_dual_threshold_end_to_end(photos, name, low, high, capacity):
     """extract() with the cell filter = plain rule applied to OpenCV's FAST at ``low``."""
     img = photos[name]
     h, w = img.shape
-    cfg = OrbConfig(width=w, height=h, threshold_low=low, threshold_high=high,
+    cfg = OrbConfig(width=w, height=h, threshold_low=low, threshold_high=high, **NO_DROPS,
                     band_capacity=capacity)
     cand = sorted(cv_fast(name, low).items(), key=lambda kv: (kv[0][1], kv[0][0]))
     y = [p[1] for p, _ in cand]
@@ -647,7 +653,7 @@ def test_dual_threshold_end_to_end(photos, name, low, high, capacity):
 def test_extract_order_border_footer(photos, name, overrides):
     img = photos[name]
     h, w = img.shape
-    cfg = OrbConfig(width=w, height=h, **overrides)
+    cfg = OrbConfig(width=w, height=h, **{**NO_DROPS, **overrides})
     f = extract(img, cfg)
     n = len(f)
     assert n > 20
