@@ -347,7 +347,7 @@ def test_cells_per_level_are_the_plain_rule(name, levels, capacity):
         counts = {k: f.footer[f"level{lv}_{k}"] for k in pipeline.LEVEL_COUNTS}
         assert counts == {"keypoints": len(want), "strong": sum(st for *_, st in want),
                           "weak": sum(not st for *_, st in want), "candidates": len(y),
-                          "overflow": overflow}, f"level {lv}"
+                          "overflow": overflow, "dropped": 0}, f"level {lv}"
         overflow_seen += overflow
         weak_seen += counts["weak"]
     assert weak_seen > 0, "the rule is not exercised"
