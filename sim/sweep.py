@@ -723,7 +723,9 @@ def _code_stamp(synth):
                 digest.update(path.read_bytes())
     if synth:
         here = Path(__file__).parent
-        for name in ("generator.py", "synth.py", "backends.py", "verilog.py"):
+        # What the synthesized Verilog is made of: the IP folder's cleaning and its helpers.
+        for name in ("generator.py", "synth.py", "verilog.py", "ip.py", "build.py", "files.py",
+                     "ports.py"):
             if (here / name).is_file():
                 digest.update(name.encode() + b"\0" + (here / name).read_bytes())
     versions = [f"numpy {np.__version__}", f"opencv {cv2.__version__}"]
