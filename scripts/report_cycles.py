@@ -2,7 +2,7 @@
 """Print, per configuration, the figures that size a system around the core.
 
 For each configuration: the pipeline latency and footer latency, cycles per VGA frame (back to
-back, no stall), and on scikit-image's photographs resized to the frame size: the peak records
+back, no stall), the keypoints dropped for want of a free descriptor engine, and on scikit-image's photographs resized to the frame size: the peak records
 in one band, the admitted candidates of the densest band (the band depth that never overflows),
 the peak keypoint queue, the output-queue peak and the stall cycles with the output taking every
 beat and with ``--ready-duty`` (0.5 by default). All figures come from the cycle-accurate model
@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from orbacc.model import OrbConfig, cells, cycles, fast, nms, video
+from orbacc.model import OrbConfig, cells, cycles, extract, fast, nms, timing, video
 from orbacc.model.gaussian import blur
 from orbacc.sim.images import load_image
 
@@ -28,6 +28,8 @@ CONFIGS = {
     "no cells": {"cell_size": 0},
     "FAST-12 SAD": {"fast_arc": 12, "score": "sad"},
     "360 bins, blur first": {"angle_bins": 360, "blur_before_fast": True},
+    "4 engines": {"engines": 4},
+    "12 engines": {"engines": 12},
 }
 
 
@@ -62,7 +64,7 @@ def main(argv=None):
         config = OrbConfig(width=args.width, height=args.height, **changes)
         t = cycles.pipeline_timing(config)
         worst = {"band_records": 0, "admitted": 0, "keypoint_queue": 0, "output_queue": 0,
-                 "stalls_free": 0, "stalls_slow": 0}
+                 "stalls_free": 0, "stalls_slow": 0, "dropped": 0}
         for img in photos.values():
             beats = video.beats_of(img)
             free = cycles.simulate(beats, config)
@@ -73,21 +75,27 @@ def main(argv=None):
             worst["admitted"] = max(worst["admitted"], admitted_peak(img, config))
             worst["stalls_free"] = max(worst["stalls_free"], len(free.stalls))
             worst["stalls_slow"] = max(worst["stalls_slow"], len(slow.stalls))
+            worst["dropped"] = max(worst["dropped"], extract(img, config).footer["dropped"])
         rows.append((label, config, t, worst))
 
     print(f"{args.width}x{args.height}, worst over {', '.join(args.images)}; "
           f"slow output = tready duty {args.ready_duty}")
     head = ("configuration", "latency", "footer", "cycles/frame", "band peak", "band depth",
-            "admitted peak", "kp queue", "queue depth", "out q", "stalls", "stalls slow")
+            "admitted peak", "kp queue", "queue depth", "out q", "stalls", "stalls slow",
+            "dropped")
     print(" | ".join(head))
     for label, config, t, w in rows:
         print(" | ".join(str(v) for v in (
-            label, t["record_stage"], cycles.footer_latency(config), cycles.frame_period(config),
-            w["band_records"], config.band_depth, w["admitted"], w["keypoint_queue"],
-            config.keypoint_queue_depth, w["output_queue"], w["stalls_free"], w["stalls_slow"])))
-    print("stalls = input cycles refused in one frame (the flush after the frame is "
-          f"{rows[0][2]['flush'] + 1} of them); band depth for zero overflow = admitted peak; "
-          "zero stalls beyond the flush need band emission to finish within two bands of rows.")
+            label, t["start_stage"] + timing.ENGINE_RESULT, cycles.footer_latency(config),
+            cycles.frame_period(config), w["band_records"], config.band_depth, w["admitted"],
+            w["keypoint_queue"], config.keypoint_queue_depth, w["output_queue"], w["stalls_free"],
+            w["stalls_slow"], w["dropped"])))
+    print("latency = cycles from the pixel that completes a keypoint's patch to its record; "
+          "stalls = input cycles refused in one frame (the flush after the frame is "
+          f"{rows[0][2]['flush'] + 1} of them; the rest wait for a free descriptor engine, for "
+          "the band before the last at the end of the frame, or for a bank still being emitted); "
+          "band depth for zero overflow = admitted peak; dropped = kept keypoints that found "
+          "every engine copying a patch.")
     return 0
 
 
