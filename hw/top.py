@@ -96,13 +96,8 @@ class OrbTop(wiring.Component):
     def _check(config):
         if not isinstance(config, OrbConfig):
             raise TypeError(f"Configuration must be an OrbConfig, not {config!r}")
-        config.require_exact("the generator")
-        if config.pixels_per_clock != 1:
-            raise ValueError(f"pixels_per_clock must be 1 (2, 4 and 8 are not built yet), "
-                             f"not {config.pixels_per_clock}")
-        if config.levels != 1:
-            raise ValueError(f"levels must be 1 (the pyramid is not built in hardware yet), "
-                             f"not {config.levels}")
+        # The one check of what the hardware builds (orbacc.sim.build applies the same).
+        config.require_buildable("the generator")
 
     @property
     def config(self):

@@ -35,6 +35,14 @@ _BOOL_WORDS = {"true": True, "1": True, "yes": True, "on": True,
                "false": False, "0": False, "no": False, "off": False}
 
 
+#: Per field: the values the hardware generator builds, and what the other values still lack
+#: (the model runs them all). Widening what the hardware builds is an edit of this table.
+NOT_BUILT = {
+    "pixels_per_clock": ((1,), "2, 4 and 8 pixels per clock are in the model only"),
+    "levels": ((1,), "the pyramid is in the model only"),
+}
+
+
 @dataclasses.dataclass(frozen=True)
 class OrbConfig:
     """Parameters of one ORB accelerator.
@@ -164,6 +172,20 @@ class OrbConfig:
             fail("levels", f"an integer in 1..{top}{why}")
 
     # -- derived, read-only parameters: the one place each is computed ---------------------------
+
+    def require_buildable(self, what="the generated core"):
+        """Raise :class:`ConfigError` unless the hardware generator builds this configuration:
+        it must be bit-exact (:meth:`require_exact`) and hold, for every field of
+        :data:`NOT_BUILT`, a value the generator builds (one line,
+        ``"<field> must be <values>, not <value> (...)"``)."""
+        self.require_exact(what)
+        for field, (built, why) in NOT_BUILT.items():
+            value = getattr(self, field)
+            if value not in built:
+                values = " or ".join(str(v) for v in built)
+                raise ConfigError(f"{field} must be {values}, not {value} ({field}={value} is "
+                                  f"not built yet: {why})")
+        return self
 
     @property
     def exact(self):

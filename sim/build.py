@@ -4,8 +4,9 @@ The model runs every valid :class:`~orbacc.model.OrbConfig`; the hardware genera
 subset of them. :func:`check_buildable` is the single place that says which, for every caller
 that builds or simulates the core (``orbacc generate``, ``orbacc regress``, the simulator
 backends, synthesis), so that all of them refuse a configuration with the same one line.
-:data:`NOT_BUILT` lists the fields whose other values are not built yet; widening what the
-hardware builds is an edit of that table.
+:data:`NOT_BUILT` (``orbacc.model.config``'s, where :meth:`OrbConfig.require_buildable`
+applies it for the hardware's own check as well) lists the fields whose other values are not
+built yet; widening what the hardware builds is an edit of that table.
 
 :func:`design_stamp` hashes what the core's Verilog depends on; simulator builds and synthesis
 results are kept while it is unchanged. Nothing here imports Amaranth, so a command refuses
@@ -17,7 +18,8 @@ import json
 from importlib import resources
 from pathlib import Path
 
-from orbacc.model import ConfigError, OrbConfig
+from orbacc.model import OrbConfig
+from orbacc.model.config import NOT_BUILT
 
 from .files import digest
 
@@ -25,13 +27,6 @@ __all__ = ["TOP_NAME", "NOT_BUILT", "check_buildable", "design_stamp"]
 
 #: Module name of the core's top in Amaranth's text and in the IP folder of the default name.
 TOP_NAME = "orbacc_top"
-
-#: Per field: the values the generator builds, and what the other values still lack.
-NOT_BUILT = {
-    "pixels_per_clock": ((1,), "2, 4 and 8 pixels per clock are in the model only"),
-    "levels": ((1,), "the pyramid is in the model only"),
-}
-
 
 def check_buildable(config, what="the generated core"):
     """Raise unless the hardware generator builds ``config``.
@@ -58,14 +53,7 @@ def check_buildable(config, what="the generated core"):
     """
     if not isinstance(config, OrbConfig):
         raise TypeError(f"Configuration must be an OrbConfig, not {config!r}")
-    config.require_exact(what)
-    for field, (built, why) in NOT_BUILT.items():
-        value = getattr(config, field)
-        if value not in built:
-            values = " or ".join(str(v) for v in built)
-            raise ConfigError(f"{field} must be {values}, not {value} ({field}={value} is not "
-                              f"built yet: {why})")
-    return config
+    return config.require_buildable(what)
 
 
 def design_stamp(config):
