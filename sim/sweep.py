@@ -180,7 +180,6 @@ import json
 import math
 import os
 import pickle
-import secrets
 import signal
 import sys
 import threading
@@ -193,6 +192,7 @@ import numpy as np
 from orbacc.model import ConfigError, OrbConfig
 
 from . import plots
+from .files import write_atomic
 from .images import load_image
 from .plots import pareto_front
 
@@ -683,18 +683,6 @@ def _csv_cell(value):
     return str(value)
 
 
-def _write_atomic(path, data):
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-    try:
-        with open(tmp, "xb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 def _one_line(message):
     return " ".join(str(message).split())
 
@@ -942,7 +930,7 @@ def run_sweep(base_config, vary, images, out_dir, *, thetas=DEFAULT_THETAS, synt
         else:
             result, seconds = outcome
             doc = {"key": keys[i], "result": result, "seconds": float(seconds)}
-            _write_atomic(paths[i], (json.dumps(doc, sort_keys=True, indent=1) + "\n").encode())
+            write_atomic(paths[i], (json.dumps(doc, sort_keys=True, indent=1) + "\n").encode())
             results[i] = (doc["result"], doc["seconds"])
         postfix(i)
         bar.update(1)
@@ -1198,7 +1186,7 @@ def _write_outputs(rows, out_dir, base_config, vary, images, thetas, synth, scal
     writer.writerow(rows.columns)
     for row in rows:
         writer.writerow([_csv_cell(_plain(row[c])) for c in rows.columns])
-    _write_atomic(out_dir / "sweep.csv", buf.getvalue().encode())
+    write_atomic(out_dir / "sweep.csv", buf.getvalue().encode())
     outputs.append(out_dir / "sweep.csv")
 
     doc = {
@@ -1216,7 +1204,7 @@ def _write_outputs(rows, out_dir, base_config, vary, images, thetas, synth, scal
         "rows": [_plain(r) for r in rows],
         "failed": [_plain(r) for r in rows.failed],
     }
-    _write_atomic(out_dir / "sweep.json", (json.dumps(doc, indent=1) + "\n").encode())
+    write_atomic(out_dir / "sweep.json", (json.dumps(doc, indent=1) + "\n").encode())
     outputs.append(out_dir / "sweep.json")
     outputs += _plots(rows, out_dir, [n for n, _ in vary], thetas, synth, rows.notes, scales)
     return outputs
@@ -1242,7 +1230,7 @@ def _plots(rows, out_dir, names, thetas, synth, notes, scales=()):
         if data is None:
             notes.append(note)
         else:
-            _write_atomic(out_dir / name, data)
+            write_atomic(out_dir / name, data)
             written.append(out_dir / name)
 
     if not names:
