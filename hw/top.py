@@ -34,6 +34,7 @@ from orbacc.model import moments as model_moments
 from orbacc.model import records
 from orbacc.model.config import PIXEL_BITS, OrbConfig
 from orbacc.model.timing import DESCRIPTION_OFFSET as _DESC
+from orbacc.model.timing import START_OFFSET
 from orbacc.model.timing import timing
 
 from .cells import Cells
@@ -233,11 +234,10 @@ class OrbTop(wiring.Component):
 
         # -- descriptor engines -----------------------------------------------------------------
         # A keypoint starts when the blurred column 18 left of it reaches the engines: the beat
-        # at start_stage is then 15 columns left of it (the blur's radius is 3) and 21 rows below.
-        # The first free engine takes it; with none free the pipeline waits (no keypoint is lost,
-        # and the records do not depend on the number of engines).
+        # at start_stage is then START_OFFSET columns left of it and 21 rows below. The first
+        # free engine takes it.
         S = t["start_stage"]
-        sx, sy = centre(S, -(model_brief.REACH - 3), _DESC, "start_centre")
+        sx, sy = centre(S, -START_OFFSET, _DESC, "start_centre")
         match = Signal(name="start_match")
         m.d.comb += match.eq(kh.r_rdy & (sx == head_x) & (sy == head_y))
         engines = []

@@ -52,7 +52,6 @@ __all__ = ["Duty", "Sequence", "duty", "pattern_from_dict", "pattern_dict", "Tim
            "first_difference"]
 
 _EVENT_DEPTH = 4
-_DEBUG = set()
 _OUT_DEPTH = 8
 _DESC = 21
 
@@ -273,7 +272,7 @@ def _queue_peak(ky, kx, config, t):
     w = config.width
     co = t["candidate_offset"]
     push = (ky + co) * w + kx + co + t["candidate_stage"]
-    pop = (ky + _DESC) * w + kx - 15 + t["start_stage"]
+    pop = (ky + _DESC) * w + kx - timing.START_OFFSET + t["start_stage"]
     moments = np.concatenate([push * 2 + 1, pop * 2])   # at equal times the pop comes first
     delta = np.concatenate([np.ones(len(push), int), -np.ones(len(pop), int)])
     return int(np.cumsum(delta[np.argsort(moments, kind="stable")]).max())
@@ -309,12 +308,11 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
     flush = t["flush"]
     bands_per_frame = -(-h // rows)
     n_engines = config.engines
-    reach = timing.ENGINE_COLUMNS // 2
 
     frames = [f for f in video.frames(beats, config) if f.complete]
     contents = [_bands(f.image, config) for f in frames]
     # Start beats of the kept keypoints, frame by frame, in order: ((x, y), frame).
-    starts = [((int(kx) - (reach - 3), int(ky) + _DESC), f)
+    starts = [((int(kx) - timing.START_OFFSET, int(ky) + _DESC), f)
               for f, c in enumerate(contents) for ky, kx in zip(c[1], c[2])]
     head = 0
     frame_index = 0                                  # frame being received by the core
@@ -351,8 +349,10 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
         n_bank = (base + n_band) & 1
         sx, sy, sf = pos[S - 1]
         match = head < len(starts) and starts[head] == ((sx, sy), sf)
-        free = [k for k in range(n_engines) if left[k] == 0 and cycle >= free_at[k]]
-        copying = all(v > 0 for v in left)
+        # The engines matter only to a keypoint at the start stage.
+        free = [k for k in range(n_engines) if left[k] == 0 and cycle >= free_at[k]] \
+            if match else []
+        copying = match and all(left)
         engine_stall = match and not free and not copying
         stall = ((opening and busy[n_bank]) or not events.w_rdy or (state == "Done" and closing)
                  or engine_stall)
@@ -382,12 +382,6 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
 
         if offering and not accept:
             stalls.append(cycle)
-            if _DEBUG and cycle in _DEBUG:
-                print("stall", cycle, dict(opening=opening, bank=busy[n_bank], ev=events.w_rdy,
-                      done=state == "Done" and closing, engine=engine_stall, free=free,
-                      left=left, free_at=free_at, match=match, head=starts[head] if head < len(starts) else None,
-                      spos=(sx, sy), closing=closing, closing_left=closing_left, busy=busy,
-                      n_band=n_band, open_band=open_band, outstanding=outstanding, results=list(results)))
 
         start = en and match and bool(free)
         drop = en and match and not free and copying

@@ -25,6 +25,8 @@ which knows no engines, on dense frames. With the default 8 engines, bundled pho
 scikit-image's ``page`` (2 of 3,713 kept keypoints; ``docs/architecture.md``).
 """
 
+import collections
+
 import numpy as np
 
 from .timing import ENGINE_COLUMNS
@@ -55,12 +57,10 @@ def started(y, x, config):
     # Only a run of more than `engines` keypoints less than 37 beats apart can drop one.
     if len(beat) <= e or not np.any(beat[e:] - beat[:-e] <= span):
         return keep
-    recent = []                                      # beats of the last `engines` started
+    recent = collections.deque(maxlen=e)             # beats of the last `engines` started
     for k, s in enumerate(beat.tolist()):
         if len(recent) == e and s - recent[0] <= span:
             keep[k] = False
-            continue
-        recent.append(s)
-        if len(recent) > e:
-            recent.pop(0)
+        else:
+            recent.append(s)
     return keep

@@ -18,7 +18,7 @@ from . import brief as _brief
 from . import moments as _moments
 
 __all__ = ["LINE_BUFFER", "WINDOW", "FAST", "NMS", "GAUSSIAN", "MOMENTS", "BRIEF", "cordic",
-           "DESCRIPTION_OFFSET", "ENGINE_COLUMNS", "ENGINE_RESULT", "ENGINE_FREE", "timing"]
+           "DESCRIPTION_OFFSET", "START_OFFSET", "ENGINE_COLUMNS", "ENGINE_RESULT", "ENGINE_FREE", "timing"]
 
 #: Line buffer: the column of a beat, one cycle after it (block RAM read).
 LINE_BUFFER = 1
@@ -43,6 +43,10 @@ BRIEF = 3
 ENGINE_COLUMNS = 2 * _brief.REACH + 1
 ENGINE_RESULT = 266
 ENGINE_FREE = 235
+#: Columns from the beat at the start stage to the keypoint it starts: that beat's blurred column
+#: is the patch's left one (the pattern's reach to the left of the keypoint, less the blur's
+#: radius between a raw beat and its blurred column).
+START_OFFSET = _brief.REACH - 3
 #: Rows and columns from the beat at the BRIEF input to the description centre: the pattern's
 #: reach plus the blur's radius.
 DESCRIPTION_OFFSET = _brief.REACH + 3
@@ -77,7 +81,7 @@ def timing(config):
     assert bin_delay >= 0
     # The start (patch column x - 18, beat x - 15 at brief_in) precedes the moments tag (beat
     # x + 15 at stage 1) by 31 - brief_in en-cycles.
-    moments_delay = 2 * _moments.RADIUS + 1 - brief_in
+    moments_delay = _moments.RADIUS + START_OFFSET + 1 - brief_in
     assert moments_delay >= 0
     if config.blur_before_fast:
         fast_stage = brief_in + WINDOW + FAST

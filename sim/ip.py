@@ -858,9 +858,8 @@ def _memories(module, paths, prefix, macro):
         assigns = [i for i in refers if i.kind == "assign"]
         writers = [i for i in refers if i.kind == "always" and re.search(
             rf"(?<![\w$]){re.escape(name)}\[.*\] <=", i.text)]
-        if not writers and init and len(init) + len(reads) + len(assigns) + sum(
-                1 for i in refers if i.kind == "always" and i not in [r for r, _ in reads]) \
-                == len(refers):
+        if not writers and init and all(i.kind in ("initial", "always", "assign")
+                                        for i in refers):
             # A table: read-only, its contents are part of the design in every style.
             init[0].contents = True
             found.append((Memory(path=path, module=None, width=width, depth=depth,
