@@ -180,6 +180,7 @@ import json
 import math
 import os
 import pickle
+import secrets
 import signal
 import sys
 import threading
