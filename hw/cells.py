@@ -7,10 +7,15 @@ Three sides, all in raster order:
   band has fewer than ``band_depth`` of them (``k_valid`` tells the top to queue the keypoint
   for description), the rest are counted as overflow.
 * **Records** (``w_*``, one per described keypoint) fill the band buffer bank of their band.
-  Bands are opened by the start row of the next beat (``n_row``): keypoints start their
+  Bands are opened by the start row of the next beat (``n_row``, a register of
+  ``n_row_next``): keypoints start their
   description in raster order, so a band whose successor has opened has all its keypoints
   started, and it closes when the last of their records has come (``closing``). Two banks
   alternate; opening a band whose bank is still being emitted stalls the pipeline.
+* **Stall, one cycle ahead.** The pipeline's enable is a register, so ``stall`` says whether it
+  may advance in the *next* cycle: it is the stall condition evaluated on the next values of
+  the band registers (``*_next`` below), which depend on this cycle's inputs and registers
+  only. No input reaches ``stall`` from ``m_axis.tready`` in the same cycle.
 * **Emission** reads a closed band in order and sends the survivors (strong, or their cell has
   no strong candidate) on ``m_axis``; after the last band of a frame, the footer (``tlast``).
 
@@ -57,16 +62,18 @@ class Cells(wiring.Component):
     w_valid, w_x, w_y, w_score, w_bin, w_strong, w_descriptor : In
         A described keypoint, in any cycle (whether or not the pipeline advances); records
         come in the order their keypoints started.
-    n_row : In(signed)
-        Description row of the beat that enters the start stage next (may be negative).
+    n_row_next : In(signed)
+        Description row of the beat that will enter the start stage next, as of the next cycle
+        (may be negative); ``n_row`` is its register.
     frame_done : In(1)
         The frame's flush is over: its last band begins closing; its footer follows the band.
     ending : In(1)
-        The input waits for ``frame_done`` (which needs no band closing).
+        The input would send ``frame_done`` in the next cycle (it needs no band closing then).
     errors : In(16)
         Error flags of the frame, read with ``frame_done``.
     stall : Out(1)
-        The pipeline must not advance (the next band's bank is still being emitted).
+        In the next cycle, the pipeline must not advance (the next band's bank would still be
+        in emission) and the frame must not end (a band would still be closing).
     m_axis : Out(axis_signature(BEAT_BITS))
         Records, then the footer with ``tlast``.
     """
@@ -94,7 +101,7 @@ class Cells(wiring.Component):
             "w_descriptor": In(256),
             "s_valid":      In(1),
             "d_valid":      In(1),
-            "n_row":        In(signed(c.y_bits + 2)),
+            "n_row_next":   In(signed(c.y_bits + 2)),
             "frame_done":   In(1),
             "ending":       In(1),
             "errors":       In(16),
@@ -182,6 +189,9 @@ class Cells(wiring.Component):
         n_band = Signal(c.y_bits, name="n_band")
         n_bank = Signal(bank_bits, name="n_bank")
         opening = Signal(name="opening")
+        # No row at reset (the top's first beat has description row -21).
+        n_row = Signal(signed(c.y_bits + 2), name="n_row", init=-1)
+        m.d.sync += n_row.eq(self.n_row_next)
         outstanding = Signal(range(2 * c.engines + 2), name="outstanding")
         closing = Signal(name="closing")
         closing_bank = Signal(bank_bits, name="closing_bank")
@@ -209,12 +219,10 @@ class Cells(wiring.Component):
             return Cat(*parts)
 
         m.d.comb += [
-            n_valid.eq((self.n_row >= 0) & (self.n_row < c.height)),
-            n_band.eq(self.n_row[:c.y_bits] >> rows_log),
+            n_valid.eq((n_row >= 0) & (n_row < c.height)),
+            n_band.eq(n_row[:c.y_bits] >> rows_log),
             n_bank.eq(base + n_band),
             opening.eq(n_valid & (~open_valid | (n_band != open_band))),
-            self.stall.eq((opening & busy.bit_select(n_bank[0], 1)) | ~events.w_rdy
-                          | (self.ending & closing)),
         ]
         # A record goes to the closing band while it has records to come, else to the open one.
         to_closing = Signal(name="to_closing")
@@ -256,12 +264,13 @@ class Cells(wiring.Component):
             m.d.sync += closing.eq(0)
         with m.If(self.en & opening):
             m.d.sync += [open_valid.eq(1), open_band.eq(n_band), open_bank.eq(n_bank),
-                         wcount.eq(0), busy.bit_select(n_bank[0], 1).eq(1)]
+                         wcount.eq(0)]
         with m.If(self.frame_done):
             m.d.sync += [open_valid.eq(0), adm_open.eq(0), candidates.eq(0), overflow.eq(0),
                          dropped.eq(0), base.eq(base + bands_per_frame)]
 
         # -- emission --------------------------------------------------------------------------
+        released = Signal(name="bank_released")          # the band in emission is done
         m.submodules.out = out = SyncFIFOBuffered(width=records.BEAT_BITS + 1, depth=_OUT_DEPTH)
         ev = Signal(len(events.r_data), name="event")
         ev_f = {}
@@ -330,8 +339,8 @@ class Cells(wiring.Component):
                 with m.If(issue):
                     m.d.sync += index.eq(index + 1)
                 with m.If((index == ev_f["count"]) & ~inflight & ~loaded):
-                    m.d.sync += [flags[ev_f["fbank"]].eq(0),
-                                 busy.bit_select(ev_f["rbank"], 1).eq(0)]
+                    m.d.comb += released.eq(1)
+                    m.d.sync += flags[ev_f["fbank"]].eq(0)
                     with m.If(ev_f["last"]):
                         m.next = "Footer"
                     with m.Else():
@@ -341,6 +350,37 @@ class Cells(wiring.Component):
                     m.d.comb += [out.w_en.eq(1), out.w_data.eq(Cat(footer, Const(1, 1)))]
                     m.d.sync += [kp_count.eq(0), kp_strong.eq(0)]
                     m.next = "Idle"
+
+        # -- stall, for the next cycle -------------------------------------------------------------
+        # The next values of the registers that decide a stall (as the statements above set
+        # them), and the stall condition on them. A band opens in a bank only after that bank's
+        # band has been emitted; the event queue needs no stall: each queued event is a closed
+        # band whose bank stays busy until it is emitted, so it never holds more than two.
+        en_open = Signal(name="en_open")
+        busy_next = Signal(2, name="bank_busy_next")
+        open_valid_next = Signal(name="open_valid_next")
+        open_band_next = Signal.like(open_band, name="open_band_next")
+        closing_next = Signal(name="closing_next")
+        nn_valid = Signal(name="n_valid_next")
+        nn_band = Signal.like(n_band, name="n_band_next")
+        nn_bank = Signal.like(n_bank, name="n_bank_next")
+        opening_next = Signal(name="opening_next")
+        set_bit = Cat(en_open & ~n_bank[0], en_open & n_bank[0])
+        clear_bit = Cat(released & ~ev_f["rbank"][0], released & ev_f["rbank"][0])
+        m.d.comb += [
+            en_open.eq(self.en & opening),
+            busy_next.eq((busy | set_bit) & ~clear_bit),
+            open_valid_next.eq(Mux(self.frame_done, 0, open_valid | en_open)),
+            open_band_next.eq(Mux(en_open, n_band, open_band)),
+            closing_next.eq((closing | begin) & ~close),
+            nn_valid.eq((self.n_row_next >= 0) & (self.n_row_next < c.height)),
+            nn_band.eq(self.n_row_next[:c.y_bits] >> rows_log),
+            nn_bank.eq(Mux(self.frame_done, base + bands_per_frame, base) + nn_band),
+            opening_next.eq(nn_valid & (~open_valid_next | (nn_band != open_band_next))),
+            self.stall.eq((opening_next & busy_next.bit_select(nn_bank[0], 1))
+                          | (self.ending & closing_next)),
+        ]
+        m.d.sync += busy.eq(busy_next)
 
         # Peak occupancies since reset, for sizing (``orbacc cycles`` reports them).
         with m.If(close & (closing_count > self.peak_band)):

@@ -193,6 +193,10 @@ class BriefEngine(wiring.Component):
     ----------
     config : OrbConfig
         Gives ``angle_bins`` (B, an integer) and ``bin_bits``.
+    own_table : bool
+        Build the rotation table inside the engine (default). With ``False`` the engine reads
+        it through ``t_addr`` and ``t_data`` from memories built elsewhere
+        (:meth:`table_memories`), so that one dual-port table serves two engines.
 
     Raises
     ------
@@ -223,6 +227,10 @@ class BriefEngine(wiring.Component):
     capturing : Out(1)
         Columns of a taken start are still to come (a register): an engine that is busy only
         this way becomes free only if columns keep coming.
+    busy_next, capturing_next : Out(1)
+        What ``busy`` and ``capturing`` will be in the next cycle unless a start is taken in
+        this one: the pool decides one cycle ahead whether its pipeline may advance, and a
+        take in this cycle means that no keypoint waits for an engine in the next.
     o_valid : Out(1)
         One-cycle pulse: ``descriptor`` and ``o_bin`` hold a keypoint's result in this cycle.
     descriptor : Out(unsigned(256))
@@ -230,6 +238,10 @@ class BriefEngine(wiring.Component):
         bytes are ``int(descriptor).to_bytes(32, "little")``.
     o_bin : Out(unsigned(config.bin_bits))
         The ``bin`` the keypoint was started with.
+    t_addr : Out(unsigned(block bits)), only with ``own_table=False``
+        Address within each block of the table (the same for every block).
+    t_data : In(ArrayLayout(unsigned(24), blocks)), only with ``own_table=False``
+        The word of each block at ``t_addr``, one cycle later (a synchronous read port).
     """
 
     #: Cycles from a start to ``o_valid`` with a column in every cycle of the capture.
@@ -243,7 +255,7 @@ class BriefEngine(wiring.Component):
     assert CYCLES_PER_KEYPOINT - (SIDE - 1) == model_timing.ENGINE_FREE
     assert SIDE == model_timing.ENGINE_COLUMNS
 
-    def __init__(self, config):
+    def __init__(self, config, *, own_table=True):
         # A rejected component was never meant to be used: silence Amaranth's unused warning.
         if not isinstance(config, OrbConfig):
             self._MustUse__silence = True
@@ -259,6 +271,12 @@ class BriefEngine(wiring.Component):
         uv = self._lut[self._rows].astype(np.int64) + model.REACH     # (rows, 256, 4)
         words = sum(uv[..., i] << (i * _COORD_BITS) for i in range(4))
         self._words = [int(w) for w in words.ravel()]                 # address row * 256 + k
+        self._own_table = bool(own_table)
+        blocks = -(-len(self._words) // TABLE_BLOCK)
+        table = {} if self._own_table else {
+            "t_addr": Out(self.block_bits),
+            "t_data": In(data.ArrayLayout(unsigned(_WORD_BITS), blocks)),
+        }
         super().__init__({
             "column":     In(data.ArrayLayout(unsigned(PIXEL_BITS), SIDE)),
             "col_valid":  In(1),
@@ -267,9 +285,12 @@ class BriefEngine(wiring.Component):
             "bin_valid":  In(1),
             "busy":       Out(1),
             "capturing":  Out(1),
+            "busy_next":  Out(1),
+            "capturing_next": Out(1),
             "o_valid":    Out(1),
             "descriptor": Out(unsigned(PAIRS)),
             "o_bin":      Out(unsigned(config.bin_bits)),
+            **table,
         })
 
     @property
@@ -296,6 +317,19 @@ class BriefEngine(wiring.Component):
         the previous keypoint is still being evaluated; cycles without a column during the
         capture add to it one for one."""
         return self.CYCLES_PER_KEYPOINT
+
+    @property
+    def block_bits(self):
+        """Address bits of one block of the rotation table."""
+        return (min(TABLE_BLOCK, len(self._words)) - 1).bit_length()
+
+    def table_memories(self):
+        """New ``Memory`` ROMs holding this engine's rotation table, one per block (the words
+        of block ``n`` are table addresses ``n * TABLE_BLOCK ..``): what an engine built with
+        ``own_table=False`` reads. Give each memory one read port per engine it serves."""
+        return [Memory(shape=unsigned(_WORD_BITS), depth=len(self._words[lo:lo + TABLE_BLOCK]),
+                       init=self._words[lo:lo + TABLE_BLOCK])
+                for lo in range(0, len(self._words), TABLE_BLOCK)]
 
     @property
     def quarter_turns(self):
@@ -349,12 +383,14 @@ class BriefEngine(wiring.Component):
         rows = len(self._rows)
         top = SIDE - 1
 
-        roms = []
-        for n, lo in enumerate(range(0, len(self._words), TABLE_BLOCK)):
-            words = self._words[lo:lo + TABLE_BLOCK]
-            m.submodules[f"table{n}"] = mem = Memory(shape=unsigned(_WORD_BITS),
-                                                     depth=len(words), init=words)
-            roms.append(mem.read_port())
+        if self._own_table:
+            ports = []
+            for n, mem in enumerate(self.table_memories()):
+                m.submodules[f"table{n}"] = mem
+                ports.append(mem.read_port())
+            roms = [(port.addr, port.data) for port in ports]
+        else:
+            roms = [(self.t_addr, self.t_data[n]) for n in range(self.t_data.shape().length)]
         patches = []
         for n, (lo, hi) in enumerate(_BANKS):
             mem = Memory(shape=data.ArrayLayout(unsigned(PIXEL_BITS), hi - lo), depth=RING,
@@ -439,8 +475,8 @@ class BriefEngine(wiring.Component):
                 m.d.sync += active.eq(0)
         address = Cat(step, ev_row)                  # row * 256 + k
         block_bits = (TABLE_BLOCK - 1).bit_length()
-        for rom in roms:
-            m.d.comb += rom.addr.eq(address[:block_bits])
+        for addr in ([rom[0] for rom in roms] if self._own_table else [self.t_addr]):
+            m.d.comb += addr.eq(address[:block_bits])
 
         # Tags per stage (valid, last step), as far as the comparison needs them.
         tags = {}
@@ -453,7 +489,7 @@ class BriefEngine(wiring.Component):
         # rom_out: the block RAMs' output registers; rom_mux: the block of the address.
         outs = [Signal(_WORD_BITS, name=f"table{n}_out", reset_less=True)
                 for n in range(len(roms))]
-        m.d.sync += [out.eq(rom.data) for out, rom in zip(outs, roms)]
+        m.d.sync += [out.eq(rom[1]) for out, rom in zip(outs, roms)]
         word = Signal(_WORD_BITS, reset_less=True)
         if len(roms) == 1:
             m.d.sync += word.eq(outs[0])
@@ -532,4 +568,9 @@ class BriefEngine(wiring.Component):
         m.d.sync += self.o_valid.eq(valid & last)
         with m.If(valid & last):
             m.d.sync += self.o_bin.eq(ev_bin)
+        # What busy and capturing become unless a start is taken in this cycle.
+        m.d.comb += [
+            self.busy_next.eq(self.busy & ~(active & (step == self._FREE_STEP - 1))),
+            self.capturing_next.eq(capturing & ~(self.col_valid & (left == 1))),
+        ]
         return m

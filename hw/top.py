@@ -3,7 +3,13 @@
 Stages and their alignment follow ``docs/architecture.md``. Every stage of the pixel pipeline
 advances on one enable ``en`` (an accepted pixel or a flush step), so it has fixed latencies
 counted in ``en`` cycles; ``pos[k]`` is the position of the beat accepted ``k`` en-cycles ago
-and every stage finds its centre as a constant offset from it:
+and every stage finds its centre as a constant offset from it.
+
+The enable is a register (a copy per group of stages), and so is the beat: the input
+(``VideoIn``) decides in one cycle what the pipeline does in the next, from a ``stall`` that
+the band buffer and the engines compute for the next cycle out of their next-state values. So
+no logic lies between a stage register and its enable, and ``s_axis.tready`` depends on
+registers only.
 
 =========================  =======================================  ===================
 stage                      output at                                centre offset
@@ -123,13 +129,32 @@ class OrbTop(wiring.Component):
         m.d.comb += [video.threshold_high.eq(self.threshold_high),
                      video.threshold_low.eq(self.threshold_low),
                      video.stall.eq(cells.stall | engine_stall)]
-        en = video.en
+
+        # -- the input beat, registered -----------------------------------------------------------
+        # The input decides in this cycle what the pipeline does in the next: its enable and
+        # beat are registers, and ``stall`` (from the band buffer and the engines) is the stall
+        # condition of the next cycle, computed from next-state values. So no stage register's
+        # enable comes from logic: each group of stages has a copy of the enable register.
+        def enable(name):
+            copy = Signal(name=f"en_{name}", attrs={"keep": 1})
+            m.d.sync += copy.eq(video.en)
+            return copy
+
+        en = enable("control")
+        beat_x = Signal.like(video.x, name="beat_x")
+        beat_y = Signal.like(video.y, name="beat_y")
+        beat_pixel = Signal.like(video.pixel, name="beat_pixel")
+        frame_done = Signal(name="frame_done")
+        errors = Signal.like(video.errors, name="frame_errors")
+        m.d.sync += [beat_x.eq(video.x), beat_y.eq(video.y), beat_pixel.eq(video.pixel),
+                     frame_done.eq(video.frame_done), errors.eq(video.errors)]
 
         # -- positions of the beats in flight ---------------------------------------------------
         depth = max(t["start_stage"], t["candidate_stage"]) + 1
-        pos_x = [video.x] + [Signal(cfg.x_bits, name=f"pos{k}_x") for k in range(1, depth)]
-        pos_y = [video.y] + [Signal(len(video.y), name=f"pos{k}_y") for k in range(1, depth)]
-        with m.If(en):
+        pos_x = [beat_x] + [Signal(cfg.x_bits, name=f"pos{k}_x") for k in range(1, depth)]
+        pos_y = [beat_y] + [Signal(len(video.y), name=f"pos{k}_y") for k in range(1, depth)]
+        en_pos = enable("positions")
+        with m.If(en_pos):
             for k in range(1, depth):
                 m.d.sync += [pos_x[k].eq(pos_x[k - 1]), pos_y[k].eq(pos_y[k - 1])]
 
@@ -139,7 +164,7 @@ class OrbTop(wiring.Component):
             m.d.comb += [cx.eq(pos_x[stage] - ox), cy.eq(pos_y[stage] - oy)]
             return cx, cy
 
-        def delay(sig, n, name):
+        def delay(sig, n, name, en):
             for k in range(n):
                 nxt = Signal.like(sig, name=f"{name}_d{k + 1}")
                 with m.If(en):
@@ -149,28 +174,29 @@ class OrbTop(wiring.Component):
 
         # -- raw line buffer, Gaussian, blurred line buffer -------------------------------------
         m.submodules.raw_lines = raw = LineBuffer(cfg, rows=_ROWS, transparent=False)
-        m.d.comb += [raw.en.eq(en), raw.x.eq(video.x), raw.i.eq(video.pixel)]
+        m.d.comb += [raw.en.eq(enable("raw_lines")), raw.x.eq(beat_x), raw.i.eq(beat_pixel)]
         raw_col = raw.o[0]
 
         m.submodules.gaussian = gauss = Gaussian(cfg)
-        m.d.comb += gauss.en.eq(en)
+        en_gauss = enable("gaussian")
+        m.d.comb += gauss.en.eq(en_gauss)
         for r in range(7):
             m.d.comb += gauss.i[0][r].eq(raw_col[_ROWS - 7 + r])
-        blurred = delay(gauss.o[0], t["blur_delay"], "blurred")
+        blurred = delay(gauss.o[0], t["blur_delay"], "blurred", en_gauss)
         blur_x = pos_x[1 + Gaussian.LATENCY + t["blur_delay"]]
         m.submodules.blur_lines = blur = LineBuffer(cfg, rows=_ROWS, transparent=False)
-        m.d.comb += [blur.en.eq(en), blur.x.eq(blur_x), blur.i[0].eq(blurred)]
+        m.d.comb += [blur.en.eq(enable("blur_lines")), blur.x.eq(blur_x), blur.i[0].eq(blurred)]
         blur_col = blur.o[0]
 
         # -- FAST, score lines, NMS ---------------------------------------------------------------
         fast_col = blur_col if cfg.blur_before_fast else raw_col
         fast_in = t["brief_in"] if cfg.blur_before_fast else 1
         m.submodules.fast_window = fwin = Window(7, 7)
-        m.d.comb += fwin.en.eq(en)
+        m.d.comb += fwin.en.eq(enable("fast_window"))
         for r in range(7):
             m.d.comb += fwin.i[0][r].eq(fast_col[_ROWS - 7 + r])
         m.submodules.fast = fast = Fast(cfg)
-        m.d.comb += [fast.en.eq(en), fast.i_valid.eq(1), fast.centre.eq(fwin.o[3][3]),
+        m.d.comb += [fast.en.eq(enable("fast")), fast.i_valid.eq(1), fast.centre.eq(fwin.o[3][3]),
                      fast.t_low.eq(video.t_low), fast.t_high.eq(video.t_high)]
         for i, (dx, dy) in enumerate(model_fast.RING):
             m.d.comb += fast.ring[i].eq(fwin.o[3 + dy][3 + dx])
@@ -185,18 +211,19 @@ class OrbTop(wiring.Component):
                                                        transparent=False)
         score_in = Signal(sbits + 1, name="score_in")
         m.d.comb += score_in.eq(Mux(tested & fast.corner, Cat(fast.score, fast.strong), 0))
-        m.d.comb += [slines.en.eq(en), slines.x.eq(pos_x[t["fast_stage"]]), slines.i[0].eq(score_in)]
+        en_nms = enable("nms")
+        m.d.comb += [slines.en.eq(en_nms), slines.x.eq(pos_x[t["fast_stage"]]), slines.i[0].eq(score_in)]
         m.submodules.score_window = swin = Window(3, 3, bits=sbits + 1)
-        m.d.comb += swin.en.eq(en)
+        m.d.comb += swin.en.eq(en_nms)
         for r in range(3):
             m.d.comb += swin.i[0][r].eq(slines.o[0][r])
         m.submodules.nms = nms = Nms(cfg)
-        m.d.comb += [nms.en.eq(en), nms.i_valid.eq(1)]
+        m.d.comb += [nms.en.eq(en_nms), nms.i_valid.eq(1)]
         for r in range(3):
             for col in range(3):
                 m.d.comb += nms.scores[3 * r + col].eq(swin.o[r][col][:sbits])
-        nms_score = delay(swin.o[1][1][:sbits], Nms.LATENCY, "nms_score")
-        nms_strong = delay(swin.o[1][1][sbits], Nms.LATENCY, "nms_strong")
+        nms_score = delay(swin.o[1][1][:sbits], Nms.LATENCY, "nms_score", en_nms)
+        nms_strong = delay(swin.o[1][1][sbits], Nms.LATENCY, "nms_strong", en_nms)
 
         co = t["candidate_offset"]
         kx, ky = centre(t["candidate_stage"], co, co, "candidate")
@@ -236,14 +263,36 @@ class OrbTop(wiring.Component):
         # A keypoint starts when the blurred column 18 left of it reaches the engines: the beat
         # at start_stage is then START_OFFSET columns left of it and 21 rows below. The first
         # free engine takes it.
+        # The beat at the start stage in the next cycle is the one before it now if the pipeline
+        # advances (``en``); both are compared with the queue's head, whose next value is the
+        # same whenever it matters: a pop in this cycle comes with a start or a drop in this
+        # beat, and the next keypoint of the queue can not start in the next beat (NMS keeps
+        # no two neighbours), nor can a keypoint reach an empty head as its start beat passes
+        # (it is queued 17 rows before).
         S = t["start_stage"]
         sx, sy = centre(S, -START_OFFSET, _DESC, "start_centre")
+        px, py = centre(S - 1, -START_OFFSET, _DESC, "prestart_centre")
         match = Signal(name="start_match")
-        m.d.comb += match.eq(kh.r_rdy & (sx == head_x) & (sy == head_y))
+        at_start = Signal(name="head_at_start")
+        before_start = Signal(name="head_before_start")
+        match_next = Signal(name="start_match_next")
+        m.d.comb += [at_start.eq((sx == head_x) & (sy == head_y)),
+                     before_start.eq((px == head_x) & (py == head_y)),
+                     match.eq(kh.r_rdy & at_start),
+                     match_next.eq(kh.r_rdy & Mux(en, before_start, at_start))]
+        # Engines in pairs share one rotation table: a ROM with a read port for each of them
+        # (block RAMs have two), half the table memories of a table per engine.
         engines = []
         for i in range(cfg.engines):
-            m.submodules[f"engine{i}"] = eng = BriefEngine(cfg)
+            m.submodules[f"engine{i}"] = eng = BriefEngine(cfg, own_table=False)
             engines.append(eng)
+        for j in range(0, cfg.engines, 2):
+            pair = engines[j:j + 2]
+            for n, mem in enumerate(pair[0].table_memories()):
+                m.submodules[f"table{j // 2}_{n}"] = mem
+                for eng in pair:
+                    port = mem.read_port()
+                    m.d.comb += [port.addr.eq(eng.t_addr), eng.t_data[n].eq(port.data)]
         free = Signal(cfg.engines, name="engine_free")
         m.d.comb += free.eq(Cat(~eng.busy for eng in engines))
         # Every engine busy: the pipeline waits for one, unless all of them are still copying
@@ -255,27 +304,31 @@ class OrbTop(wiring.Component):
         drop = Signal(name="drop")
         m.d.comb += [start.eq(en & match & free.any()),
                      drop.eq(en & match & ~free.any() & copying),
-                     engine_stall.eq(match & ~free.any() & ~copying),
                      kh.r_en.eq(start | drop)]
+        # The same condition in the next cycle: no engine then taken in this one (see above).
+        m.d.comb += engine_stall.eq(match_next & Cat(eng.busy_next for eng in engines).all()
+                                    & ~Cat(eng.capturing_next for eng in engines).all())
 
         # -- orientation: tagged when the moments' disc is centred on the started keypoint -------
-        tag = delay(start, t["moments_delay"], "moments_tag")
+        en_orient = enable("orientation")
+        tag = delay(start, t["moments_delay"], "moments_tag", en_orient)
         m.submodules.moments = mom = Moments(cfg)
-        m.d.comb += [mom.en.eq(en), mom.i_valid.eq(tag & en)]
+        m.d.comb += [mom.en.eq(en_orient), mom.i_valid.eq(tag & en_orient)]
         for r in range(2 * model_moments.RADIUS + 1):
             m.d.comb += mom.column[r].eq(raw_col[r])
         m.submodules.cordic = cordic = Cordic(cfg)
-        m.d.comb += [cordic.en.eq(en), cordic.i_valid.eq(mom.o_valid),
+        m.d.comb += [cordic.en.eq(en_orient), cordic.i_valid.eq(mom.o_valid),
                      cordic.m10.eq(mom.m10), cordic.m01.eq(mom.m01)]
-        bin_valid = delay(cordic.o_valid, t["bin_delay"], "bin_valid")
-        bin_value = delay(cordic.bin, t["bin_delay"], "bin")
+        bin_valid = delay(cordic.o_valid, t["bin_delay"], "bin_valid", en_orient)
+        bin_value = delay(cordic.bin, t["bin_delay"], "bin", en_orient)
 
         taken = Const(0, 1)
         for i, eng in enumerate(engines):
             # Priority to the lowest free engine.
-            m.d.comb += [eng.column.eq(blur_col), eng.col_valid.eq(en),
+            en_eng = enable(f"engine{i}")
+            m.d.comb += [eng.column.eq(blur_col), eng.col_valid.eq(en_eng),
                          eng.start.eq(match & free[i] & ~taken),
-                         eng.bin.eq(bin_value), eng.bin_valid.eq(bin_valid & en)]
+                         eng.bin.eq(bin_value), eng.bin_valid.eq(bin_valid & en_eng)]
             taken = taken | free[i]
 
         # Position, score and strong flag wait in start order for the engine's result; results
@@ -299,14 +352,19 @@ class OrbTop(wiring.Component):
         m.d.comb += [result.eq(any_desc), result_bin.eq(any_bin)]
 
         # -- record -----------------------------------------------------------------------------
-        # The start row of the beat entering the start stage next, kept in a register that
-        # advances with the beat (from stage S - 2): it decides ``stall``, and so ``en``, and a
-        # subtraction less in front of ``en`` is a shorter critical path.
-        assert S >= 3
-        n_row = Signal(signed(cfg.y_bits + 2), name="next_start_row",
-                       init=-_DESC)                          # its value for pos_y = 0 (reset)
+        # The start row of the beat entering the start stage next (``n_row``), and of the one
+        # after it (``n_row2``), kept in registers that advance with the beat (from stages
+        # S - 2 and S - 3): the band buffer's stall for the next cycle needs the next value
+        # of ``n_row``, and a multiplexer is a shorter path to it than a subtraction.
+        assert S >= 4
+        row_bits = signed(cfg.y_bits + 2)
+        n_row = Signal(row_bits, name="next_start_row", init=-_DESC)   # for pos_y = 0 (reset)
+        n_row2 = Signal(row_bits, name="next_start_row2", init=-_DESC)
+        n_row_next = Signal(row_bits, name="next_start_row_next")
+        m.d.comb += n_row_next.eq(Mux(en, n_row2, n_row))
+        m.d.sync += n_row.eq(n_row_next)
         with m.If(en):
-            m.d.sync += n_row.eq(Mux(pos_y[S - 2] < h, pos_y[S - 2] - _DESC, -1))
+            m.d.sync += n_row2.eq(Mux(pos_y[S - 3] < h, pos_y[S - 3] - _DESC, -1))
         rd = described.r_data
         m.d.comb += [
             cells.w_valid.eq(done), cells.w_x.eq(rd[:cfg.x_bits]),
@@ -317,9 +375,9 @@ class OrbTop(wiring.Component):
             cells.s_valid.eq(start), cells.d_valid.eq(drop),
             # Flush beats (row ``height``) open no band: the frame's last band stays open
             # until ``frame_done`` closes it, and a stale flush beat can not open one later.
-            cells.n_row.eq(n_row),
-            cells.frame_done.eq(video.frame_done),
+            cells.n_row_next.eq(n_row_next),
+            cells.frame_done.eq(frame_done),
             cells.ending.eq(video.ending),
-            cells.errors.eq(video.errors),
+            cells.errors.eq(errors),
         ]
         return m

@@ -17,7 +17,10 @@ Conventions
 The control it reproduces (``hw/video.py``, ``hw/cells.py``, ``hw/top.py``):
 
 * The pixel pipeline advances (``en``) on each accepted pixel, on each padding pixel of a broken
-  frame and on each of the ``flush`` steps after a frame; it holds otherwise.
+  frame and on each of the ``flush`` steps after a frame; it holds otherwise. The input decides
+  in cycle n, and the pipeline advances in cycle n + 1 (the enable, the beat and ``frame_done``
+  are registers); the input's ``stall`` in cycle n is the pipeline's condition for cycle
+  n + 1, on the pipeline's state of that cycle.
 * A kept keypoint (x, y) starts at the start stage ``start_stage``, in the en-cycle of the beat
   (x - 15, y + 21): the first free engine (lowest index) takes it and copies one column per
   en-cycle; 36 en-cycles later its patch is complete, and counted in clock cycles from that
@@ -28,8 +31,8 @@ The control it reproduces (``hw/video.py``, ``hw/cells.py``, ``hw/top.py``):
 * The start stage opens band j of a frame when the beat of row ``j * band_rows + 21``, column 0,
   moves into it; band j-1 then begins closing, and closes (is queued for emission) in the
   first cycle in which all its started keypoints have their records. Opening a band whose bank
-  (band sequence parity) is still being emitted, or with the 4-entry event queue full, holds the
-  pipeline (``stall``). The last band of a frame begins closing with ``frame_done``, one cycle
+  (band sequence parity) is still being emitted holds the pipeline (``stall``; the 4-entry
+  event queue never holds more than two events, one per bank). The last band of a frame begins closing with ``frame_done``, one cycle
   after the flush, which waits while a band is still closing.
 * Emission reads a closed band one record per cycle (when the 8-entry output queue has room for
   three more), each record reaching the survival test one cycle after its read (a register
@@ -332,57 +335,41 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
     emit, ev, index = "Idle", None, 0
     inflight, inflight_survive, loaded, loaded_survive = False, False, False, False
 
+    # The input decides in cycle n what the pipeline does in cycle n + 1: the enable, the beat
+    # and frame_done are registers between them (``en``, ``beat``, ``frame_done``).
+    en, beat, frame_done = False, None, False
+
     i, offering = 0, False
     inputs, outputs, stalls = [], [], []
     limit = max_cycles or 8 * len(beats) + 100 * (config.band_depth + w) + 10000
     n_footers = len(frames)
     cycle = 0
-    while len([o for o in outputs if o[1]]) < n_footers:
-        if cycle >= limit:
-            raise RuntimeError(f"the core made no progress in {limit} cycles")
-        # -- combinational phase ---------------------------------------------------------------
+
+    def band_opening():
+        """The start stage opens a band with the next beat: (opening, band, bank, frame)."""
         nx, ny, nf = pos[S - 2]
         n_row = ny - _DESC
         n_valid = ny < h and 0 <= n_row < h
         n_band = n_row // rows if n_valid else 0
-        opening = n_valid and (not open_valid or n_band != open_band)
-        n_bank = (base + n_band) & 1
+        return (n_valid and (not open_valid or n_band != open_band), n_band,
+                (base + n_band) & 1, nf)
+
+    def head_at_start():
         sx, sy, sf = pos[S - 1]
-        match = head < len(starts) and starts[head] == ((sx, sy), sf)
+        return head < len(starts) and starts[head] == ((sx, sy), sf)
+
+    def free_engines(now):
+        return [k for k in range(n_engines) if left[k] == 0 and now >= free_at[k]]
+
+    while len([o for o in outputs if o[1]]) < n_footers:
+        if cycle >= limit:
+            raise RuntimeError(f"the core made no progress in {limit} cycles")
+        # -- the pipeline, combinational ------------------------------------------------------------
+        opening, n_band, n_bank, nf = band_opening()
+        match = head_at_start()
         # The engines matter only to a keypoint at the start stage.
-        free = [k for k in range(n_engines) if left[k] == 0 and cycle >= free_at[k]] \
-            if match else []
+        free = free_engines(cycle) if match else []
         copying = match and all(left)
-        engine_stall = match and not free and not copying
-        stall = ((opening and busy[n_bank]) or not events.w_rdy or (state == "Done" and closing)
-                 or engine_stall)
-
-        if not offering and i < len(beats) and valid(cycle):
-            offering = True
-        pixel, tuser, tlast = beats[i] if offering else (0, 0, 0)
-        en, accept, frame_done, beat_pos = False, False, False, None
-        if state == "Wait":
-            if held:
-                if not stall:
-                    en, beat_pos = True, (0, 0)
-            elif offering and not stall:
-                accept = True
-                if tuser:
-                    en, beat_pos = True, (0, 0)
-        elif state == "Frame":
-            if offering and not stall:
-                accept = True
-                if not tuser:
-                    en, beat_pos = True, (x, y)
-        elif state in ("Pad", "Flush"):
-            if not stall:
-                en, beat_pos = True, (x, y)
-        elif state == "Done":
-            frame_done = not stall
-
-        if offering and not accept:
-            stalls.append(cycle)
-
         start = en and match and bool(free)
         drop = en and match and not free and copying
         w_valid = bool(results) and results[0] == cycle
@@ -405,9 +392,7 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
         if r_en and out.reg is not None:
             outputs.append((cycle, out.reg))
 
-        # -- clock edge ---------------------------------------------------------------------------
-        if accept:
-            inputs.append(cycle)
+        # -- the pipeline, clock edge ----------------------------------------------------------------
         # Engines: the columns of this cycle, then the start (its first column).
         if en:
             for k in range(n_engines):
@@ -423,39 +408,7 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
         if w_valid:
             results.popleft()
         if en:
-            pos.appendleft((beat_pos[0], beat_pos[1], frame_index))
-        # Video.
-        if state == "Wait":
-            # A start-of-frame beat with tlast ends a one-pixel line (width >= 64): pad.
-            if held:
-                if not stall:
-                    held, state, x, y = False, "Pad" if held_tlast else "Frame", 1, 0
-            elif accept and tuser:
-                state, x, y = "Pad" if tlast else "Frame", 1, 0
-        elif state == "Frame" and accept:
-            if tuser:
-                held, held_tlast, state = True, bool(tlast), "Pad"
-            else:
-                last_x = x == w - 1
-                if last_x and y == h - 1:
-                    state, x, y, count = "Flush", 0, h, 0
-                elif bool(tlast) != last_x:
-                    state = "Pad"
-                    x, y = (0, y + 1) if last_x else (x + 1, y)
-                else:
-                    x, y = (0, y + 1) if last_x else (x + 1, y)
-        elif state == "Pad" and not stall:
-            if x == w - 1 and y == h - 1:
-                state, x, y, count = "Flush", 0, h, 0
-            else:
-                x, y = (0, y + 1) if x == w - 1 else (x + 1, y)
-        elif state == "Flush" and not stall:
-            x, count = x + 1, count + 1
-            if count == flush:
-                state = "Done"
-        elif state == "Done" and frame_done:
-            state, x, y = "Wait", 0, 0
-            frame_index += 1
+            pos.appendleft(beat)
         # Cells: bands, banks, closing.
         event = closing_event if close else None
         if w_valid and to_closing:
@@ -491,6 +444,75 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
         inflight_survive = ev[1][index - 1] if issue else False
         inflight = issue
         out.step(out_w, out_data, r_en)
+
+        # -- stall: the pipeline's condition in the next cycle, on its next state ---------------
+        opening, _, n_bank, _ = band_opening()
+        engine_stall = (head_at_start() and not free_engines(cycle + 1) and not all(left))
+        stall = (opening and busy[n_bank]) or (state == "Done" and closing) or engine_stall
+
+        # -- the input, combinational -----------------------------------------------------------------
+        if not offering and i < len(beats) and valid(cycle):
+            offering = True
+        pixel, tuser, tlast = beats[i] if offering else (0, 0, 0)
+        en_in, accept, done_in, beat_pos = False, False, False, None
+        if state == "Wait":
+            if held:
+                if not stall:
+                    en_in, beat_pos = True, (0, 0)
+            elif offering and not stall:
+                accept = True
+                if tuser:
+                    en_in, beat_pos = True, (0, 0)
+        elif state == "Frame":
+            if offering and not stall:
+                accept = True
+                if not tuser:
+                    en_in, beat_pos = True, (x, y)
+        elif state in ("Pad", "Flush"):
+            if not stall:
+                en_in, beat_pos = True, (x, y)
+        elif state == "Done":
+            done_in = not stall
+
+        if offering and not accept:
+            stalls.append(cycle)
+        if accept:
+            inputs.append(cycle)
+        en, frame_done = en_in, done_in
+        beat = (beat_pos[0], beat_pos[1], frame_index) if en_in else None
+
+        # -- the input, clock edge ----------------------------------------------------------------------
+        if state == "Wait":
+            # A start-of-frame beat with tlast ends a one-pixel line (width >= 64): pad.
+            if held:
+                if not stall:
+                    held, state, x, y = False, "Pad" if held_tlast else "Frame", 1, 0
+            elif accept and tuser:
+                state, x, y = "Pad" if tlast else "Frame", 1, 0
+        elif state == "Frame" and accept:
+            if tuser:
+                held, held_tlast, state = True, bool(tlast), "Pad"
+            else:
+                last_x = x == w - 1
+                if last_x and y == h - 1:
+                    state, x, y, count = "Flush", 0, h, 0
+                elif bool(tlast) != last_x:
+                    state = "Pad"
+                    x, y = (0, y + 1) if last_x else (x + 1, y)
+                else:
+                    x, y = (0, y + 1) if last_x else (x + 1, y)
+        elif state == "Pad" and not stall:
+            if x == w - 1 and y == h - 1:
+                state, x, y, count = "Flush", 0, h, 0
+            else:
+                x, y = (0, y + 1) if x == w - 1 else (x + 1, y)
+        elif state == "Flush" and not stall:
+            x, count = x + 1, count + 1
+            if count == flush:
+                state = "Done"
+        elif state == "Done" and done_in:
+            state, x, y = "Wait", 0, 0
+            frame_index += 1
         if accept:
             i += 1
             offering = False

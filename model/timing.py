@@ -17,9 +17,12 @@ patch there, so ``blur_delay`` and ``bin_delay`` stages of registers make them m
 from . import brief as _brief
 from . import moments as _moments
 
-__all__ = ["LINE_BUFFER", "WINDOW", "FAST", "NMS", "GAUSSIAN", "MOMENTS", "BRIEF", "cordic",
+__all__ = ["INPUT", "LINE_BUFFER", "WINDOW", "FAST", "NMS", "GAUSSIAN", "MOMENTS", "BRIEF", "cordic",
            "DESCRIPTION_OFFSET", "START_OFFSET", "ENGINE_COLUMNS", "ENGINE_RESULT", "ENGINE_FREE", "timing"]
 
+#: Input register: clock cycles from the cycle in which the input accepts a beat (and decides
+#: that the pipeline advances) to the cycle in which the pipeline takes it (``hw/top.py``).
+INPUT = 1
 #: Line buffer: the column of a beat, one cycle after it (block RAM read).
 LINE_BUFFER = 1
 #: Sliding window: a register per column.

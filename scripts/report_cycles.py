@@ -86,7 +86,8 @@ def main(argv=None):
     print(" | ".join(head))
     for label, config, t, w in rows:
         print(" | ".join(str(v) for v in (
-            label, t["start_stage"] + timing.ENGINE_RESULT, cycles.footer_latency(config),
+            label, timing.INPUT + t["start_stage"] + timing.ENGINE_RESULT,
+            cycles.footer_latency(config),
             cycles.frame_period(config), w["band_records"], config.band_depth, w["admitted"],
             w["keypoint_queue"], config.keypoint_queue_depth, w["output_queue"], w["stalls_free"],
             w["stalls_slow"], w["dropped"])))

@@ -47,11 +47,12 @@ def manifest(config, text, *, top=TOP_NAME):
                    "error_bits": {str(k): v for k, v in records.ERRORS.items()}},
         "pipeline": {
             **t,
-            "latency_cycles": t["start_stage"] + model_timing.ENGINE_RESULT,
+            "latency_cycles": (model_timing.INPUT + t["start_stage"]
+                               + model_timing.ENGINE_RESULT),
             "latency_note": "from the pixel that completes a keypoint's patch to its record in "
-                            "the band buffer: start_stage en-cycles (accepted pixels or flush "
-                            "steps) to the descriptor engine, then engine_result_cycles clock "
-                            "cycles of evaluation",
+                            "the band buffer: one cycle of input register, start_stage "
+                            "en-cycles (accepted pixels or flush steps) to the descriptor "
+                            "engine, then engine_result_cycles clock cycles of evaluation",
             "engines": config.engines,
             "engine_result_cycles": model_timing.ENGINE_RESULT,
             "engine_cycles_per_keypoint": model_timing.ENGINE_COLUMNS - 1 + model_timing.ENGINE_FREE,

@@ -44,13 +44,16 @@ def _simulate(config, frames, ready, rng):
             pending = []                 # (cycle, record) of started keypoints, in order
             # Virtual beats: the frame, then a flush row (y = H) as the video input makes.
             positions = [(x, y) for y in range(H) for x in range(W)] + [(x, H) for x in range(40)]
-            i = 0
+            # As the video input and the top: the enable and frame_done of a cycle are decided
+            # in the cycle before, from the band buffer's stall (which is for the next cycle).
+            i, en, frame_done, sent = 0, False, False, False
+            last = len(positions) - 1
             while i < len(positions) or not (beats and beats[-1][1]):
-                done = i == len(positions)
-                x, y = positions[min(i, len(positions) - 1)]
-                nx, ny = positions[min(i + 1, len(positions) - 1)]
-                c = cand.get((y - NMS, x - NMS)) if not done else None
-                k = kept.get((y - DESC, x + 15)) if not done else None
+                x, y = positions[min(i, last)]
+                issued = i + en                       # beats in the pipeline after this cycle
+                nx, ny = positions[min(issued + 1, last)]
+                c = cand.get((y - NMS, x - NMS)) if en else None
+                k = kept.get((y - DESC, x + 15)) if en else None
                 r = pending[0][1] if pending and pending[0][0] <= cycle else None
                 ctx.set(dut.c_valid, c is not None)
                 ctx.set(dut.c_x, max(x - NMS, 0)); ctx.set(dut.c_y, max(y - NMS, 0))
@@ -61,28 +64,23 @@ def _simulate(config, frames, ready, rng):
                 ctx.set(dut.w_score, rs); ctx.set(dut.w_strong, rst)
                 ctx.set(dut.w_bin, ((rx + DESC) * 7 + ry + DESC) % config.angle_bins)
                 ctx.set(dut.w_descriptor, (rx << 128) | (ry << 64) | rx * ry)
-                ctx.set(dut.n_row, ny - DESC if ny < H else -1)
-                ending = done and not getattr(bench, "sent", False)
+                ctx.set(dut.n_row_next, ny - DESC if ny < H else -1)
+                ending = issued == len(positions) and not sent
                 ctx.set(dut.ending, ending)
                 drop = k is not None and rng.random() < 0.1
                 rdy = ready(cycle)
                 ctx.set(dut.m_axis.tready, rdy)
+                ctx.set(dut.en, en)
+                ctx.set(dut.frame_done, frame_done)
+                ctx.set(dut.s_valid, k is not None and not drop)
+                ctx.set(dut.d_valid, k is not None and drop)
                 await ctx.delay(1e-9)
                 stall = ctx.get(dut.stall)
-                en = not stall and not done
-                ctx.set(dut.en, en)
-                # As the video input: frame_done waits while the band buffer stalls.
-                ctx.set(dut.frame_done, ending and not stall)
-                ctx.set(dut.s_valid, en and k is not None and not drop)
-                ctx.set(dut.d_valid, en and k is not None and drop)
-                if done and not stall:
-                    bench.sent = True
-                await ctx.delay(1e-9)
                 if en and c is not None and ctx.get(dut.k_valid):
                     kept[(y - NMS, x - NMS)] = c
                 if r is not None:
                     pending.pop(0)
-                if en and k is not None:
+                if k is not None:
                     if drop:
                         dropped.add((y - DESC, x + 15))
                     else:
@@ -93,13 +91,14 @@ def _simulate(config, frames, ready, rng):
                     beats.append((ctx.get(dut.m_axis.tdata), ctx.get(dut.m_axis.tlast)))
                 await ctx.tick()
                 cycle += 1
-                i += en
+                i = issued
+                en = issued < len(positions) and not stall
+                frame_done = ending and not stall
+                sent = sent or frame_done
                 assert cycle < 100000, "the band buffer stopped"
-            bench.sent = False
             out.append(beats)
             dropped_all.append(dropped)
 
-    bench.sent = False
     sim = Simulator(dut)
     sim.add_clock(1e-8)
     sim.add_testbench(bench)

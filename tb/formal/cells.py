@@ -4,7 +4,7 @@ Wrappers around one ``Cells`` for :data:`CONFIG` (64 x 64, cells of 16, four ban
 ``band_capacity = 3`` so that a band fills within a few cycles):
 
 * :class:`CellsAxis` -- **no assumption at all**: every input of ``Cells`` (candidates,
-  records, ``n_row``, ``en``, ``frame_done``, ``errors``, ``m_axis.tready``) and the reset are
+  records, ``n_row_next``, ``en``, ``frame_done``, ``errors``, ``m_axis.tready``) and the reset are
   free at every cycle. Properties: the AXI4-Stream source rules of ``m_axis`` (``tvalid`` is
   not withdrawn and ``tdata``/``tlast`` stay put while ``tready`` is low; ``tuser`` is 0), and
   the output FIFO is never written when full. Because the inputs are free, the same holds in
@@ -24,9 +24,10 @@ Wrappers around one ``Cells`` for :data:`CONFIG` (64 x 64, cells of 16, four ban
 
 Contract assumed by :class:`CellsBuffers` (what ``OrbTop`` provides):
 
-* ``stall`` → no ``en`` and no ``frame_done`` (``VideoIn`` gates both; proved in
-  ``tb/formal/video.py``), ``frame_done`` → no ``en`` (also proved there), and ``frame_done``
-  → ``ending`` (``VideoIn`` raises ``ending`` in the state that sends ``frame_done``);
+* ``stall`` → no ``en`` and no ``frame_done`` in the next cycle (``VideoIn`` gates both, proved
+  in ``tb/formal/video.py``, and the top registers them), ``frame_done`` → no ``en`` (also
+  proved there), and ``frame_done`` → ``ending`` in the cycle before (``VideoIn`` raises
+  ``ending`` in the state that sends ``frame_done``);
 * candidates arrive in raster order within a frame (``c_y`` does not decrease until
   ``frame_done``), as NMS produces them; the bands of the valid ``n_row`` of ``en`` cycles do
   not decrease within a frame;
@@ -159,9 +160,14 @@ class CellsBuffers(_CellsProof):
             return sum(v.as_unsigned() for v in values)
 
         # -- the contract of the top ------------------------------------------------------------
-        p.assumes(~dut.stall | (~dut.en & ~dut.frame_done), "env: stall holds en and frame_done")
+        # The top registers the input's decisions: a stall holds the next cycle.
+        prev_stall = Signal(name="env_prev_stall")
+        prev_ending = Signal(name="env_prev_ending")
+        m.d.sync += [prev_stall.eq(dut.stall), prev_ending.eq(dut.ending)]
+        p.assumes(~prev_stall | (~dut.en & ~dut.frame_done),
+                  "env: stall holds en and frame_done in the next cycle")
         p.assumes(~dut.frame_done | ~dut.en, "env: no en with frame_done")
-        p.assumes(~dut.frame_done | dut.ending, "env: frame_done only while ending")
+        p.assumes(~dut.frame_done | prev_ending, "env: frame_done only after ending")
 
         last_cy = Signal.like(dut.c_y, name="env_last_cy")
         cand = dut.en & dut.c_valid
@@ -187,7 +193,7 @@ class CellsBuffers(_CellsProof):
         def bank_of(b):
             return (ebase + b)[0]
 
-        n_row = dut.n_row
+        n_row = probe["n_row"]
         n_valid = Signal(name="env_n_valid")
         n_band = Signal(range(bands), name="env_n_band")
         m.d.comb += [n_valid.eq((n_row >= 0) & (n_row < c.height)),

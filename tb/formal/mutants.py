@@ -28,10 +28,14 @@ class Mutant:
 
 MUTANTS = [
     Mutant("no_bank_busy_stall", "cells",
-           "self.stall.eq((opening & busy.bit_select(n_bank[0], 1)) | ~events.w_rdy",
-           "self.stall.eq(~events.w_rdy", "cells_buffers",
+           "self.stall.eq((opening_next & busy_next.bit_select(nn_bank[0], 1))\n"
+           "                          | ", "self.stall.eq(", "cells_buffers",
            "a band opens in a bank that is still being emitted"),
-    Mutant("no_ending_stall", "cells", "\n                          | (self.ending & closing)),",
+    Mutant("stall_a_cycle_late", "cells",
+           "(opening_next & busy_next.bit_select(nn_bank[0], 1))",
+           "(opening & busy.bit_select(n_bank[0], 1))", "cells_buffers",
+           "the bank-busy stall looks at this cycle's band, not the next cycle's"),
+    Mutant("no_ending_stall", "cells", "\n                          | (self.ending & closing_next)),",
            "),", "cells_buffers",
            "the frame ends while a band is still closing (its closing state is overwritten)"),
     Mutant("closing_left_with_this_record", "cells",

@@ -62,7 +62,7 @@ PROOFS = [
           "being emitted, reads below band_depth, event FIFO never written when full and never "
           "holding more than 2 (k-induction, unbounded; assumes the event FIFO's contract, see "
           "fifo_contract)"),
-    Proof("cells_buffers_false", lambda: cells.CellsBuffers(false_property=True), "bmc", 6,
+    Proof("cells_buffers_false", lambda: cells.CellsBuffers(false_property=True), "bmc", 8,
           "FAIL", "deliberately false: a band never fills", "FALSE: a band never fills"),
     Proof("cells_banks", lambda: cells.CellsBuffers(bounded=True), "bmc", 16, "PASS",
           "the bank and event-FIFO properties of cells_buffers without assuming the FIFO "
