@@ -47,11 +47,14 @@ class LineBuffer(wiring.Component):
     width (640 x 288 bits, for ``rows`` = 37: 8 BRAM36 as 1K x 36, 62 % full, instead of 36
     BRAM18), with one address decoder, one read and one write port; the shift is wiring.
 
-    Timing (``latency`` = 1): the read port is synchronous and enabled by ``en``; the input
-    beat is registered alongside it. So ``o`` shows the column of a beat from the clock edge
-    that accepts it (``en`` = 1) until the edge that accepts the next beat, during which a
-    downstream stage samples it. The write-back of a beat happens during the next accepted
-    beat, whose read is at the next beat position. Only two consecutive beats at the same
+    Timing (``latency`` = 2): the read port is synchronous and enabled by ``en``; the input
+    beat is registered alongside it; then the read word and the beat are registered again
+    (``column``, ``column_pixels``), the output register a block RAM has, so that no stage
+    reads a block RAM's output directly (its clock-to-out, 5.6 ns on ECP5, and the routing to
+    the consumers were the stage's critical path). So ``o`` shows the column of a beat from the
+    clock edge that accepts the next beat until the edge after it, during which a downstream
+    stage samples it. The write-back of a beat happens during the next accepted beat, from the
+    read port itself, whose read is then at the next beat position. Only two consecutive beats at the same
     position (a line of one beat) read the address being written; with ``transparent`` (the
     default) the read port is transparent to the write port and even such lines stay exact. ``transparent=False`` removes the bypass
     that transparency costs in the generated Verilog (a registered address comparison and an
@@ -107,7 +110,7 @@ class LineBuffer(wiring.Component):
     """
 
     #: En-cycles from input to output.
-    LATENCY = 1
+    LATENCY = 2
     assert LATENCY == model_timing.LINE_BUFFER
 
     def __init__(self, config, rows, width=None, bits=8, *, transparent=True):
@@ -178,8 +181,8 @@ class LineBuffer(wiring.Component):
 
     @property
     def latency(self):
-        """Accepted beats from an input beat to its output column: 1."""
-        return 1
+        """Accepted beats from an input beat to its output column: 2."""
+        return self.LATENCY
 
     def elaborate(self, platform):
         m = Module()
@@ -199,12 +202,18 @@ class LineBuffer(wiring.Component):
             rd.en.eq(self.en),
             rd.addr.eq(self.x),
         ]
+        column = Signal(word, name="column")
+        column_pixels = Signal.like(self.i, name="column_pixels")
+        last_valid = Signal()
         with m.If(self.en):
             m.d.sync += [
                 last_i.eq(self.i),
                 last_x.eq(self.x),
                 primed.eq(1),
-                self.o_valid.eq(self.i_valid),
+                last_valid.eq(self.i_valid),
+                column.eq(rd.data),
+                column_pixels.eq(last_i),
+                self.o_valid.eq(last_valid),
             ]
 
         # Write back the previous beat's word, one line older, with its pixels appended.
@@ -218,8 +227,8 @@ class LineBuffer(wiring.Component):
 
         for p in range(self._lanes):
             for r in range(self._rows - 1):
-                m.d.comb += self.o[p][r].eq(rd.data[r][p])
-            m.d.comb += self.o[p][self._rows - 1].eq(last_i[p])
+                m.d.comb += self.o[p][r].eq(column[r][p])
+            m.d.comb += self.o[p][self._rows - 1].eq(column_pixels[p])
         return m
 
 

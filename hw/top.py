@@ -14,12 +14,12 @@ registers only.
 =========================  =======================================  ===================
 stage                      output at                                centre offset
 =========================  =======================================  ===================
-raw line buffer (37 rows)  1                                        column at x
+raw line buffer (37 rows)  2 (block RAM, output register)           column at x
 FAST (7x7 window + PE)     ``fast_stage``                           (3, 3) or (6, 6)
 NMS (score lines + 3x3)    ``candidate_stage``                      FAST + (1, 1)
 engine start (patch)       ``start_stage``                          (-15, 21)
-moments (tag at stage 1)   1 + L_moments                            (15, 21)
-Gaussian                   1 + L_gauss, then ``blur_delay``         (3, 3)
+moments (tag at stage 2)   2 + L_moments                            (15, 21)
+Gaussian                   2 + L_gauss, then ``blur_delay``         (3, 3)
 =========================  =======================================  ===================
 
 A kept keypoint waits in the keypoint queue until the blurred column 18 left of it reaches the
@@ -183,14 +183,14 @@ class OrbTop(wiring.Component):
         for r in range(7):
             m.d.comb += gauss.i[0][r].eq(raw_col[_ROWS - 7 + r])
         blurred = delay(gauss.o[0], t["blur_delay"], "blurred", en_gauss)
-        blur_x = pos_x[1 + Gaussian.LATENCY + t["blur_delay"]]
+        blur_x = pos_x[LineBuffer.LATENCY + Gaussian.LATENCY + t["blur_delay"]]
         m.submodules.blur_lines = blur = LineBuffer(cfg, rows=_ROWS, transparent=False)
         m.d.comb += [blur.en.eq(enable("blur_lines")), blur.x.eq(blur_x), blur.i[0].eq(blurred)]
         blur_col = blur.o[0]
 
         # -- FAST, score lines, NMS ---------------------------------------------------------------
         fast_col = blur_col if cfg.blur_before_fast else raw_col
-        fast_in = t["brief_in"] if cfg.blur_before_fast else 1
+        fast_in = t["brief_in"] if cfg.blur_before_fast else LineBuffer.LATENCY
         m.submodules.fast_window = fwin = Window(7, 7)
         m.d.comb += fwin.en.eq(enable("fast_window"))
         for r in range(7):

@@ -9,7 +9,7 @@ the output that depends on it.
 Alignment (one pixel per clock; ``docs/architecture.md``): the raw line buffer turns the stream
 into columns; FAST sees a 7 x 7 window of them (of the blurred ones with ``blur_before_fast``),
 NMS a 3 x 3 window of scores; the moments take the raw column of their disc centre's
-right-most column + 15 and are tagged at stage 1; the blurred column reaches the BRIEF window
+right-most column + 15 and are tagged at stage ``LINE_BUFFER``; the blurred column reaches the BRIEF window
 ``brief_in`` stages after its raw column, and the orientation bin of a keypoint must meet its
 patch there, so ``blur_delay`` and ``bin_delay`` stages of registers make them meet.
 """
@@ -23,8 +23,9 @@ __all__ = ["INPUT", "LINE_BUFFER", "WINDOW", "FAST", "NMS", "GAUSSIAN", "MOMENTS
 #: Input register: clock cycles from the cycle in which the input accepts a beat (and decides
 #: that the pipeline advances) to the cycle in which the pipeline takes it (``hw/top.py``).
 INPUT = 1
-#: Line buffer: the column of a beat, one cycle after it (block RAM read).
-LINE_BUFFER = 1
+#: Line buffer: the column of a beat, two en-cycles after it (block RAM read, then the
+#: output register).
+LINE_BUFFER = 2
 #: Sliding window: a register per column.
 WINDOW = 1
 #: FAST PE: differences, arc windows of 2, 4 and 8, the arc, two maxima, the output.
@@ -69,22 +70,23 @@ def timing(config):
     ``brief_in`` is the stage at which the blurred column of a beat reaches the descriptor
     engines; the beat at ``start_stage`` (= ``brief_in``) 15 columns left of a keypoint and
     21 rows below it carries the patch's first column, so the keypoint starts there; its
-    moments are tagged ``moments_delay`` stages later (at stage 1, 15 columns right of it), and
-    its bin reaches the engines ``bin_delay`` stages after the CORDIC, with the patch's
+    moments are tagged ``moments_delay`` stages later (at stage ``LINE_BUFFER``, 15 columns
+    right of it), and its bin reaches the engines ``bin_delay`` stages after the CORDIC, with the patch's
     next-to-last column (the engine takes the bin before the patch is complete).
     """
     l_cordic = cordic(config)
-    # A tag injected at stage 1 leaves the CORDIC after MOMENTS + l_cordic en-cycles; the patch
-    # column of the same centre 17 columns right of it is at the engines (stage brief_in) with
-    # the beat 5 columns after the tag's (the last column, 18 right, comes a beat later).
+    # A tag injected at stage LINE_BUFFER leaves the CORDIC after MOMENTS + l_cordic
+    # en-cycles; the patch column of the same centre 17 columns right of it is at the engines
+    # (stage brief_in) with the beat 5 columns after the tag's (the last column, 18 right,
+    # comes a beat later).
     lag = DESCRIPTION_OFFSET - _moments.RADIUS
     blur_delay = max(0, MOMENTS + l_cordic + 1 - (lag + LINE_BUFFER + GAUSSIAN))
     brief_in = LINE_BUFFER + GAUSSIAN + blur_delay + LINE_BUFFER
-    bin_delay = (lag + brief_in - 2) - (MOMENTS + l_cordic)
+    bin_delay = (lag + brief_in - 1 - LINE_BUFFER) - (MOMENTS + l_cordic)
     assert bin_delay >= 0
     # The start (patch column x - 18, beat x - 15 at brief_in) precedes the moments tag (beat
-    # x + 15 at stage 1) by 31 - brief_in en-cycles.
-    moments_delay = _moments.RADIUS + START_OFFSET + 1 - brief_in
+    # x + 15 at stage LINE_BUFFER) by 30 + LINE_BUFFER - brief_in en-cycles.
+    moments_delay = _moments.RADIUS + START_OFFSET + LINE_BUFFER - brief_in
     assert moments_delay >= 0
     if config.blur_before_fast:
         fast_stage = brief_in + WINDOW + FAST

@@ -70,8 +70,10 @@ def _expected_column(lines, y, columns, rows):
 
 
 def _check_stream(dut, lines, results):
+    """The output after each beat is the column of the beat ``latency - 1`` beats before it."""
     assert len(results) == len(lines) * dut.depth
-    for y, b, got, valid, tag in results:
+    lag = dut.latency - 1
+    for (y, b, _, _, tag), (_, _, got, valid, _) in zip(results, results[lag:]):
         columns = np.arange(b * dut.lanes, (b + 1) * dut.lanes)
         np.testing.assert_array_equal(got, _expected_column(lines, y, columns, dut.rows),
                                       err_msg=f"line {y} beat {b}")
@@ -84,7 +86,7 @@ def test_frames(rows, transparent):
     rng = np.random.default_rng(rows)
     lines = rng.integers(0, 256, (3 * 6, 64))
     dut = LineBuffer(_config(), rows, transparent=transparent)
-    assert dut.latency == 1 and dut.depth == 64 and dut.width == 64
+    assert dut.latency == 2 and dut.depth == 64 and dut.width == 64
     assert dut.transparent == transparent
     _check_stream(dut, lines, _stream_lines(dut, lines, rng, idle=0.3))
 
@@ -144,7 +146,8 @@ def test_bits():
                 results.append((y, b, unpack(ctx.get(dut.o.as_value()), rows, 1)))
 
     run(dut, bench)
-    for y, b, got in results:
+    lag = dut.latency - 1
+    for (y, b, _), (_, _, got) in zip(results, results[lag:]):
         np.testing.assert_array_equal(got, _expected_column(lines, y, [b], rows)[0])
     assert lanes == 1
 
