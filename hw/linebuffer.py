@@ -56,11 +56,13 @@ class LineBuffer(wiring.Component):
     stage samples it. The write-back of a beat happens during the next accepted beat, from the
     read port itself, whose read is then at the next beat position. Only two consecutive beats at the same
     position (a line of one beat) read the address being written; with ``transparent`` (the
-    default) the read port is transparent to the write port and even such lines stay exact. ``transparent=False`` removes the bypass
-    that transparency costs in the generated Verilog (a registered address comparison and an
-    ``8(rows-1)P``-bit multiplexer plus two word registers, as block RAMs do not forward
-    between their two ports); the output is then exact for lines of at least two beats, which
-    every well-formed frame has (``width // P >= 8``).
+    default) the read port is transparent to the write port and even such lines stay exact.
+    ``transparent=False`` removes the bypass that transparency costs in the generated Verilog
+    (a registered address comparison and an ``8(rows-1)P``-bit multiplexer plus two word
+    registers, as block RAMs do not forward between their two ports), and writes each word
+    back from the output register one beat later, during the beat after next (no path from a
+    block RAM output to a block RAM input); the output is then exact for lines of at least
+    three beats, which every well-formed frame has (``width // P >= 8``).
 
     Frame start: the memory is never cleared (it starts at zero after configuration). During
     the first ``rows - 1`` lines of a frame, output rows ``r < rows - 1 - y`` (rows above row 0)
@@ -204,6 +206,8 @@ class LineBuffer(wiring.Component):
         ]
         column = Signal(word, name="column")
         column_pixels = Signal.like(self.i, name="column_pixels")
+        column_x = Signal.like(self.x, name="column_x")
+        column_primed = Signal()
         last_valid = Signal()
         with m.If(self.en):
             m.d.sync += [
@@ -213,17 +217,27 @@ class LineBuffer(wiring.Component):
                 last_valid.eq(self.i_valid),
                 column.eq(rd.data),
                 column_pixels.eq(last_i),
+                column_x.eq(last_x),
+                column_primed.eq(primed),
                 self.o_valid.eq(last_valid),
             ]
 
-        # Write back the previous beat's word, one line older, with its pixels appended.
+        # Write back a beat's word, one line older, with its pixels appended: transparent, from
+        # the read port during the next beat (so that even a line of one beat is exact); else
+        # from the output register during the beat after next, so that no path runs from one
+        # block RAM's output to another's input (the shift by a line moves bits between the
+        # blocks of a wide word), which lines of three beats or more allow.
+        if self._transparent:
+            src, src_pixels, src_x, src_primed = rd.data, last_i, last_x, primed
+        else:
+            src, src_pixels, src_x, src_primed = column, column_pixels, column_x, column_primed
         m.d.comb += [
-            wr.en.eq(self.en & primed),
-            wr.addr.eq(last_x),
-            wr.data[self._rows - 2].eq(last_i),
+            wr.en.eq(self.en & src_primed),
+            wr.addr.eq(src_x),
+            wr.data[self._rows - 2].eq(src_pixels),
         ]
         for k in range(self._rows - 2):
-            m.d.comb += wr.data[k].eq(rd.data[k + 1])
+            m.d.comb += wr.data[k].eq(src[k + 1])
 
         for p in range(self._lanes):
             for r in range(self._rows - 1):

@@ -129,6 +129,18 @@ def test_single_beat_lines_opaque():
         _check_stream(dut, lines, _stream_lines(dut, lines, rng, idle=0.0))
 
 
+def test_opaque_lines_of_three_beats():
+    """Without transparency a word is written back during the beat after next: lines of three
+    beats are exact, lines of two are not (the write-back and the next read coincide)."""
+    rng = np.random.default_rng(5)
+    lines = rng.integers(0, 256, (20, 3))
+    dut = LineBuffer(_config(), 5, width=3, transparent=False)
+    _check_stream(dut, lines, _stream_lines(dut, lines, rng, idle=0.3))
+    dut = LineBuffer(_config(), 5, width=2, transparent=False)
+    with pytest.raises(AssertionError):
+        _check_stream(dut, lines[:, :2], _stream_lines(dut, lines[:, :2], rng, idle=0.3))
+
+
 def test_bits():
     """A 1-bit line buffer (e.g. for a corner map)."""
     rng = np.random.default_rng(1)
