@@ -279,10 +279,11 @@ class Cells(wiring.Component):
             ev_f[name] = ev[lo:lo + width]
             lo += width
         index = Signal(range(depth + 1), name="emit_index")
-        # A record is read in two cycles: the bank's read (``inflight``), then a register
-        # (``loaded``), so that no path runs from a block RAM's output through the survival
-        # test into the output queue.
+        # A record is read in three cycles: the banks' read (``inflight``), a register per bank
+        # (``fetched``), then the register of the emitted bank's record (``loaded``), so that
+        # no path runs from a block RAM's output through a multiplexer or the survival test.
         inflight = Signal(name="inflight")
+        fetched = Signal(name="fetched")
         loaded = Signal(name="loaded")
         issue = Signal(name="issue")
         kp_count = Signal(32, name="emitted")
@@ -296,16 +297,18 @@ class Cells(wiring.Component):
         survive = Signal(name="survive")
         e_flags = Signal(cells_x, name="emit_flags")
 
-        m.d.sync += rdata.eq(Mux(ev_f["rbank"], rports[1].data, rports[0].data))
+        fetch = [Signal(rec_bits, name=f"bank{i}_record", reset_less=True) for i in range(2)]
+        m.d.sync += [fetch[i].eq(rports[i].data) for i in range(2)]
+        m.d.sync += rdata.eq(Mux(ev_f["rbank"], fetch[1], fetch[0]))
         # The flags of the band in emission, one cycle behind: they are final before the band
-        # closes, and the first record reaches the survival test two cycles after ``ev``.
+        # closes, and the first record reaches the survival test three cycles after ``ev``.
         m.d.sync += e_flags.eq(flags[ev_f["fbank"]])
         m.d.comb += [
             survive.eq(fields["strong"] | ~e_flags.bit_select(cell_of(fields["x"]), 1)),
         ]
         for rp in rports:
             m.d.comb += [rp.addr.eq(index), rp.en.eq(issue)]
-        m.d.sync += [inflight.eq(issue), loaded.eq(inflight)]
+        m.d.sync += [inflight.eq(issue), fetched.eq(inflight), loaded.eq(fetched)]
 
         beat = Signal(records.BEAT_BITS, name="keypoint_beat")
         f = records.KEYPOINT_FIELDS
@@ -334,11 +337,11 @@ class Cells(wiring.Component):
                     m.d.sync += [ev.eq(events.r_data), index.eq(0)]
                     m.next = "Band"
             with m.State("Band"):
-                # Room for this read and the two in flight.
-                m.d.comb += issue.eq((index < ev_f["count"]) & (out.level < _OUT_DEPTH - 3))
+                # Room for this read and the three in flight.
+                m.d.comb += issue.eq((index < ev_f["count"]) & (out.level < _OUT_DEPTH - 4))
                 with m.If(issue):
                     m.d.sync += index.eq(index + 1)
-                with m.If((index == ev_f["count"]) & ~inflight & ~loaded):
+                with m.If((index == ev_f["count"]) & ~inflight & ~fetched & ~loaded):
                     m.d.comb += released.eq(1)
                     m.d.sync += flags[ev_f["fbank"]].eq(0)
                     with m.If(ev_f["last"]):

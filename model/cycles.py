@@ -35,8 +35,9 @@ The control it reproduces (``hw/video.py``, ``hw/cells.py``, ``hw/top.py``):
   event queue never holds more than two events, one per bank). The last band of a frame begins closing with ``frame_done``, one cycle
   after the flush, which waits while a band is still closing.
 * Emission reads a closed band one record per cycle (when the 8-entry output queue has room for
-  three more), each record reaching the survival test one cycle after its read (a register
-  behind the block RAM), sends its survivors, clears the bank two cycles after the last read,
+  four more), each record reaching the survival test two cycles after its read (a register per
+  bank behind the block RAMs, then the emitted bank's), sends its survivors, clears the bank
+  three cycles after the last read,
   and after the last band of a frame sends the footer. Both queues are ``amaranth.lib.fifo.SyncFIFOBuffered``:
   a beat written at cycle n can be read from cycle n + 2.
 """
@@ -334,6 +335,7 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
     events, out = _Fifo(_EVENT_DEPTH), _Fifo(_OUT_DEPTH)
     emit, ev, index = "Idle", None, 0
     inflight, inflight_survive, loaded, loaded_survive = False, False, False, False
+    fetched, fetched_survive = False, False
 
     # The input decides in cycle n what the pipeline does in cycle n + 1: the enable, the beat
     # and frame_done are registers between them (``en``, ``beat``, ``frame_done``).
@@ -381,8 +383,9 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
         ev_r_en = emit == "Idle"
         issue, out_w, out_data, band_done = False, False, None, False
         if emit == "Band":
-            issue = index < len(ev[1]) and out.level < _OUT_DEPTH - 3
-            band_done = index == len(ev[1]) and not inflight and not loaded
+            issue = index < len(ev[1]) and out.level < _OUT_DEPTH - 4
+            band_done = (index == len(ev[1]) and not inflight and not fetched
+                         and not loaded)
         if loaded and loaded_survive:
             out_w, out_data = True, False
         footer_write = emit == "Footer" and out.w_rdy
@@ -440,7 +443,8 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
                 emit = "Footer" if ev[2] else "Idle"
         elif emit == "Footer" and footer_write:
             emit = "Idle"
-        loaded, loaded_survive = inflight, inflight_survive
+        loaded, loaded_survive = fetched, fetched_survive
+        fetched, fetched_survive = inflight, inflight_survive
         inflight_survive = ev[1][index - 1] if issue else False
         inflight = issue
         out.step(out_w, out_data, r_en)

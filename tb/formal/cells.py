@@ -95,9 +95,11 @@ class _CellsProof(Elaboratable):
         p.lemma(axis.tuser == 0, "m_axis: tuser is 0")
         p.lemma(~out.w_en | out.w_rdy, "output FIFO: no write when full")
         # Invariants that make the above inductive (k-induction), true properties themselves.
-        inflight, loaded = probe["inflight"], probe["loaded"]
-        p.lemma(~inflight | (probe.in_state("emit", "Band") & (out.level <= out.depth - 3)),
+        inflight, fetched, loaded = probe["inflight"], probe["fetched"], probe["loaded"]
+        p.lemma(~inflight | (probe.in_state("emit", "Band") & (out.level <= out.depth - 4)),
                 "emission: a read in flight has room, in state Band")
+        p.lemma(~fetched | (probe.in_state("emit", "Band") & (out.level <= out.depth - 3)),
+                "emission: a fetched record has room, in state Band")
         p.lemma(~loaded | (probe.in_state("emit", "Band") & (out.level <= out.depth - 2)),
                 "emission: a loaded record has room, in state Band")
         if covers:

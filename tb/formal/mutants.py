@@ -53,7 +53,7 @@ MUTANTS = [
     Mutant("overflow_uncounted", "cells", "with m.If(admitted & ~self.k_valid):",
            "with m.If(admitted & ~self.k_valid & self.c_strong):", "cells_buffers",
            "weak admitted candidates that do not fit are not counted"),
-    Mutant("output_fifo_no_room", "cells", "(out.level < _OUT_DEPTH - 3)",
+    Mutant("output_fifo_no_room", "cells", "(out.level < _OUT_DEPTH - 4)",
            "(out.level < _OUT_DEPTH)", "cells_axis",
            "emission issues a read without room for it in the output FIFO"),
     Mutant("drop_unflagged", "video",

@@ -51,7 +51,7 @@ PROOFS = [
           "all inputs free (k-induction, unbounded)"),
     Proof("cells_axis_false", lambda: cells.CellsAxis(false_property=True), "bmc", 10, "FAIL",
           "deliberately false: m_axis.tvalid never high", "FALSE: m_axis.tvalid is never high"),
-    Proof("cells_axis_cover", lambda: cells.CellsAxis(), "cover", 26, "PASS",
+    Proof("cells_axis_cover", lambda: cells.CellsAxis(), "cover", 32, "PASS",
           "reachability: a footer sent, a stalled beat on m_axis, the output FIFO full"),
     Proof("cells_buffers", lambda: cells.CellsBuffers(), "prove", 3, "PASS",
           "Cells candidate side, band buffer, banks and event FIFO under the top's contract: "
