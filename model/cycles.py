@@ -363,7 +363,8 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
     def free_engines(now):
         return [k for k in range(n_engines) if left[k] == 0 and now >= free_at[k]]
 
-    while len([o for o in outputs if o[1]]) < n_footers:
+    footers = 0
+    while footers < n_footers:
         if cycle >= limit:
             raise RuntimeError(f"the core made no progress in {limit} cycles")
         # -- the pipeline, combinational ------------------------------------------------------------
@@ -394,6 +395,7 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
         r_en = ready(cycle)
         if r_en and out.reg is not None:
             outputs.append((cycle, out.reg))
+            footers += out.reg
 
         # -- the pipeline, clock edge ----------------------------------------------------------------
         # Engines: the columns of this cycle, then the start (its first column).
