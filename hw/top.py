@@ -7,26 +7,30 @@ and every stage finds its centre as a constant offset from it.
 
 The enable is a register (a copy per group of stages), and so is the beat: the input
 (``VideoIn``) decides in one cycle what the pipeline does in the next, from a ``stall`` that
-the band buffer and the engines compute for the next cycle out of their next-state values. So
+the engines and the output compute for the next cycle out of their next-state values. So
 no logic lies between a stage register and its enable, and ``s_axis.tready`` depends on
 registers only.
 
 =========================  =======================================  ===================
 stage                      output at                                centre offset
 =========================  =======================================  ===================
-raw line buffer (37 rows)  2 (block RAM, output register)           column at x
+raw line buffer            2 (block RAM, output register)           column at x
 FAST (7x7 window + PE)     ``fast_stage``                           (3, 3) or (6, 6)
 NMS (score lines + 3x3)    ``candidate_stage``                      FAST + (1, 1)
-engine start (patch)       ``start_stage``                          (-15, 21)
-moments (tag at stage 2)   2 + L_moments                            (15, 21)
+engine start (patch)       ``start_stage``                          (-15, 21 + D)
+moments (tag at stage 2)   2 + L_moments                            (15, 21 + D)
 Gaussian                   2 + L_gauss, then ``blur_delay``         (3, 3)
 =========================  =======================================  ===================
 
-A kept keypoint waits in the keypoint queue until the blurred column 18 left of it reaches the
-descriptor engines (``start_stage``); a free engine copies its 37 columns as they pass, the
-moments are tagged ``moments_delay`` beats later, and the bin reaches the engine with the
-patch's next-to-last column. The engine's evaluation then runs on its own clock cycles
-(256 pairs, one per cycle), and the records reach the band buffer in start order.
+D is ``start_rows``: every description waits D rows for its band's cell decision, so the raw
+and blurred line buffers hold ``37 + D`` rows (``line_rows``); the patch and the moments' disc
+are read from their oldest rows. A kept keypoint waits in the cell filter's queue
+(``Cells``) until its band is decided, and a survivor then until the blurred column 18 left
+of it reaches the descriptor engines (``start_stage``); a free engine copies its 37 columns as
+they pass, the moments are tagged ``moments_delay`` beats later, and the bin reaches the
+engine with the patch's next-to-last column. The engine's evaluation then runs on its own
+clock cycles (256 pairs, one per cycle), and the records go out (``Records``) in start order,
+which is the raster order of the survivors.
 """
 
 from amaranth.hdl import Array, Cat, Const, Module, Mux, Signal, signed
@@ -51,12 +55,13 @@ from .gaussian import Gaussian
 from .linebuffer import LineBuffer, Window
 from .moments import Moments
 from .nms import Nms
+from .records import Records
 from .video import VideoIn, axis_signature
 
 __all__ = ["OrbTop", "timing", "status_layout"]
 
-#: Rows of the raw and blurred line buffers: the patch side (2 * 18 + 1).
-_ROWS = 2 * model_brief.REACH + 1
+#: Rows of the patch (2 * 18 + 1), the oldest rows of the blurred line buffer.
+_SIDE = 2 * model_brief.REACH + 1
 
 
 def status_layout(config):
@@ -64,8 +69,7 @@ def status_layout(config):
     return data.StructLayout({
         "peak_keypoint_queue": range(config.keypoint_queue_depth + 1),
         "peak_band_records":   range(config.band_depth + 1),
-        "peak_event_queue":    range(5),
-        "peak_output_queue":   range(9),
+        "peak_output_queue":   range(config.output_queue_depth + 1),
     })
 
 
@@ -119,16 +123,20 @@ class OrbTop(wiring.Component):
         cfg = self._config
         t = self._timing
         w, h = cfg.width, cfg.height
-        cw = cfg.x_bits + 2                                  # signed centre coordinates
+        rows = t["line_rows"]
+        desc_rows = _DESC + t["start_rows"]                  # rows from a start beat to its keypoint
 
         m.submodules.video = video = VideoIn(cfg, flush=t["flush"])
         m.submodules.cells = cells = Cells(cfg)
+        m.submodules.records = out = Records(cfg)
+        cw = max(cfg.x_bits, len(video.y)) + 2               # signed centre coordinates
         wiring.connect(m, wiring.flipped(self.s_axis), video.s_axis)
-        wiring.connect(m, cells.m_axis, wiring.flipped(self.m_axis))
+        wiring.connect(m, out.m_axis, wiring.flipped(self.m_axis))
         engine_stall = Signal(name="engine_stall")
+        # A frame ends only with a reserved beat for its footer (``Records``).
         m.d.comb += [video.threshold_high.eq(self.threshold_high),
                      video.threshold_low.eq(self.threshold_low),
-                     video.stall.eq(cells.stall | engine_stall)]
+                     video.stall.eq(engine_stall | (video.ending & ~out.room))]
 
         # -- the input beat, registered -----------------------------------------------------------
         # The input decides in this cycle what the pipeline does in the next: its enable and
@@ -203,7 +211,7 @@ class OrbTop(wiring.Component):
             return sig
 
         # -- raw line buffer, Gaussian, blurred line buffer -------------------------------------
-        m.submodules.raw_lines = raw = LineBuffer(cfg, rows=_ROWS, transparent=False)
+        m.submodules.raw_lines = raw = LineBuffer(cfg, rows=rows, transparent=False)
         m.d.comb += [raw.en.eq(enable("raw_lines")), raw.x.eq(beat_x), raw.i.eq(beat_pixel)]
         raw_col = raw.o[0]
 
@@ -211,10 +219,10 @@ class OrbTop(wiring.Component):
         en_gauss = enable("gaussian")
         m.d.comb += gauss.en.eq(en_gauss)
         for r in range(7):
-            m.d.comb += gauss.i[0][r].eq(raw_col[_ROWS - 7 + r])
+            m.d.comb += gauss.i[0][r].eq(raw_col[rows - 7 + r])
         blurred = delay(gauss.o[0], t["blur_delay"], "blurred", en_gauss)
         blur_x = pos_x[LineBuffer.LATENCY + Gaussian.LATENCY + t["blur_delay"]]
-        m.submodules.blur_lines = blur = LineBuffer(cfg, rows=_ROWS, transparent=False)
+        m.submodules.blur_lines = blur = LineBuffer(cfg, rows=rows, transparent=False)
         m.d.comb += [blur.en.eq(enable("blur_lines")), blur.x.eq(blur_x), blur.i[0].eq(blurred)]
         blur_col = blur.o[0]
 
@@ -224,7 +232,7 @@ class OrbTop(wiring.Component):
         m.submodules.fast_window = fwin = Window(7, 7)
         m.d.comb += fwin.en.eq(enable("fast_window"))
         for r in range(7):
-            m.d.comb += fwin.i[0][r].eq(fast_col[_ROWS - 7 + r])
+            m.d.comb += fwin.i[0][r].eq(fast_col[rows - 7 + r])
         m.submodules.fast = fast = Fast(cfg)
         m.d.comb += [fast.en.eq(enable("fast")), fast.i_valid.eq(1), fast.centre.eq(fwin.o[3][3]),
                      fast.t_low.eq(video.t_low), fast.t_high.eq(video.t_high)]
@@ -255,7 +263,7 @@ class OrbTop(wiring.Component):
         nms_score = delay(swin.o[1][1][:sbits], Nms.LATENCY, "nms_score", en_nms)
         nms_strong = delay(swin.o[1][1][sbits], Nms.LATENCY, "nms_strong", en_nms)
 
-        # The candidate's centre and that of the beat behind it (the band buffer looks its cell
+        # The candidate's centre and that of the beat behind it (the cell filter looks its cell
         # flag up a beat ahead).
         co = t["candidate_offset"]
         kx, ky, px1, py1 = centres(t["candidate_stage"], co, co, "candidate", "precandidate")
@@ -263,53 +271,35 @@ class OrbTop(wiring.Component):
         inside = Signal(name="inside_border")
         m.d.comb += inside.eq((kx >= b) & (kx < w - b) & (ky >= b) & (ky < h - b))
         m.d.comb += [cells.en.eq(en), cells.c_valid.eq(nms.keep & inside),
-                     cells.c_x.eq(kx), cells.c_y.eq(ky), cells.p_x.eq(px1), cells.p_y.eq(py1),
-                     cells.c_score.eq(nms_score),
-                     cells.c_strong.eq(nms_strong)]
-
-        # -- keypoints waiting for their description --------------------------------------------
+                     cells.c_x.eq(kx), cells.c_y.eq(ky), cells.c_row.eq(ky),
+                     cells.p_x.eq(px1), cells.p_y.eq(py1),
+                     cells.c_score.eq(nms_score), cells.c_strong.eq(nms_strong),
+                     cells.frame_done.eq(frame_done)]
+        m.d.comb += [self.status.peak_keypoint_queue.eq(cells.peak_queue),
+                     self.status.peak_band_records.eq(cells.peak_band),
+                     self.status.peak_output_queue.eq(out.peak_output)]
+        head_x, head_y = cells.k_x, cells.k_y
         kp_fields = [cfg.x_bits, cfg.y_bits, sbits, 1]
-        # The queue is a block RAM FIFO followed by a three-entry FIFO in flip-flops (``head``;
-        # three, since Amaranth gives two entries a zero-width address, which lint rejects),
-        # so that the comparison of the head with the start position, which decides the start
-        # and the pop, starts at flip-flops rather than at a block RAM's slow output. Together
-        # they hold keypoint_queue_depth entries and their levels add up to the one queue's.
-        assert cfg.keypoint_queue_depth >= 4          # 9 * ceil(width / 2) or bands of records
-        m.submodules.keypoints = kq = SyncFIFOBuffered(width=sum(kp_fields),
-                                                       depth=cfg.keypoint_queue_depth - 3)
-        m.submodules.keypoint_head = kh = SyncFIFOBuffered(width=sum(kp_fields), depth=3)
-        m.d.comb += [kq.w_en.eq(cells.k_valid),
-                     kq.w_data.eq(Cat(kx[:cfg.x_bits], ky[:cfg.y_bits], nms_score, nms_strong)),
-                     kh.w_en.eq(kq.r_rdy), kh.w_data.eq(kq.r_data), kq.r_en.eq(kh.w_rdy)]
-        peak_kq = self.status.peak_keypoint_queue
-        kq_level = Signal(range(cfg.keypoint_queue_depth + 1), name="keypoint_queue_level")
-        m.d.comb += kq_level.eq(kq.level + kh.level)
-        with m.If(kq_level > peak_kq):
-            m.d.sync += peak_kq.eq(kq_level)
-        m.d.comb += [self.status.peak_band_records.eq(cells.peak_band),
-                     self.status.peak_event_queue.eq(cells.peak_events),
-                     self.status.peak_output_queue.eq(cells.peak_output)]
-        head_x = kh.r_data[:cfg.x_bits]
-        head_y = kh.r_data[cfg.x_bits:cfg.x_bits + cfg.y_bits]
+        head_word = Cat(cells.k_x, cells.k_y, cells.k_score, cells.k_strong)
 
         # -- descriptor engines -----------------------------------------------------------------
-        # A keypoint starts when the blurred column 18 left of it reaches the engines: the beat
-        # at start_stage is then START_OFFSET columns left of it and 21 rows below. The first
-        # free engine takes it.
+        # A surviving keypoint starts when the blurred column 18 left of it reaches the engines:
+        # the beat at start_stage is then START_OFFSET columns left of it and 21 + start_rows
+        # rows below. The first free engine takes it.
         # The beat at the start stage in the next cycle is the one before it now if the pipeline
         # advances (``en``); both are compared with the queue's head, whose next value is the
         # same whenever it matters: a pop in this cycle comes with a start or a drop in this
         # beat, and the next keypoint of the queue can not start in the next beat (NMS keeps
         # no two neighbours), nor can a keypoint reach an empty head as its start beat passes
-        # (it is queued 17 rows before).
+        # (its band is decided DECISION_MARGIN en-cycles before, orbacc.model.timing).
         S = t["start_stage"]
-        sx, sy, px, py = centres(S, -START_OFFSET, _DESC, "start_centre", "prestart_centre")
+        sx, sy, px, py = centres(S, -START_OFFSET, desc_rows, "start_centre", "prestart_centre")
         match = Signal(name="start_match")
         at_start = Signal(name="head_at_start")
         before_start = Signal(name="head_before_start")
         m.d.comb += [at_start.eq((sx == head_x) & (sy == head_y)),
                      before_start.eq((px == head_x) & (py == head_y)),
-                     match.eq(kh.r_rdy & at_start)]
+                     match.eq(cells.k_rdy & at_start)]
         # Engines in pairs share one rotation table: a ROM with a read port for each of them
         # (block RAMs have two), half the table memories of a table per engine.
         engines = []
@@ -327,14 +317,16 @@ class OrbTop(wiring.Component):
         m.d.comb += free.eq(Cat(~eng.busy for eng in engines))
         # Every engine busy: the pipeline waits for one, unless all of them are still copying
         # patches, which only the stream moving on can complete: then the keypoint is dropped
-        # and counted (orbacc.model.engine states the rule).
+        # and counted (orbacc.model.engine states the rule). A free engine takes the keypoint
+        # only with a beat of the output queue reserved for its record: the stall below holds
+        # the pipeline otherwise, so a start needs no test of its own.
         copying = Signal(name="engines_copying")
         m.d.comb += copying.eq(Cat(eng.capturing for eng in engines).all())
         start = Signal(name="start")
         drop = Signal(name="drop")
         m.d.comb += [start.eq(en & match & free.any()),
                      drop.eq(en & match & ~free.any() & copying),
-                     kh.r_en.eq(start | drop)]
+                     cells.k_pop.eq(start | drop)]
         # The same condition in the next cycle: no engine then taken in this one (see above).
         # It is built for both values of ``en`` from registers, and ``en`` selects: no path
         # from the enable register through this logic and the input's handshake back to it.
@@ -343,9 +335,11 @@ class OrbTop(wiring.Component):
         stall_hold = Signal(name="engine_stall_hold")
         m.d.comb += [
             all_busy.eq(Cat(eng.busy_next for eng in engines).all()),
-            stall_adv.eq(kh.r_rdy & before_start & all_busy
-                         & ~Cat(eng.capturing & ~eng.last_column for eng in engines).all()),
-            stall_hold.eq(kh.r_rdy & at_start & all_busy & ~copying),
+            stall_adv.eq(cells.k_rdy & before_start
+                         & Mux(all_busy,
+                               ~Cat(eng.capturing & ~eng.last_column for eng in engines).all(),
+                               ~out.room)),
+            stall_hold.eq(cells.k_rdy & at_start & Mux(all_busy, ~copying, ~out.room)),
             engine_stall.eq(Mux(en, stall_adv, stall_hold)),
         ]
 
@@ -354,6 +348,8 @@ class OrbTop(wiring.Component):
         tag = delay(start, t["moments_delay"], "moments_tag", en_orient)
         m.submodules.moments = mom = Moments(cfg)
         m.d.comb += [mom.en.eq(en_orient), mom.i_valid.eq(tag & en_orient)]
+        # The disc is read from the oldest rows of the raw lines: its centre is 21 + start_rows
+        # rows above the beat, as the patch's.
         for r in range(2 * model_moments.RADIUS + 1):
             m.d.comb += mom.column[r].eq(raw_col[r])
         m.submodules.cordic = cordic = Cordic(cfg)
@@ -370,10 +366,11 @@ class OrbTop(wiring.Component):
             with m.If(free[i]):
                 m.d.comb += taker.eq(i)
         taken = Const(0, 1)
+        patch = Cat(blur_col[r] for r in range(_SIDE))        # the oldest 37 blurred rows
         for i, eng in enumerate(engines):
             # Priority to the lowest free engine.
             en_eng = enable(f"engine{i}")
-            m.d.comb += [eng.column.eq(blur_col), eng.col_valid.eq(en_eng),
+            m.d.comb += [eng.column.eq(patch), eng.col_valid.eq(en_eng),
                          eng.start.eq(match & free[i] & ~taken),
                          eng.bin.eq(bin_value), eng.bin_valid.eq(bin_valid & en_eng)]
             taken = taken | free[i]
@@ -387,7 +384,7 @@ class OrbTop(wiring.Component):
         result = Signal(256, name="result_descriptor")
         result_bin = Signal(cfg.bin_bits, name="result_bin")
         m.d.comb += [
-            described.w_en.eq(start), described.w_data.eq(Cat(kh.r_data, taker)),
+            described.w_en.eq(start), described.w_data.eq(Cat(head_word, taker)),
             done.eq(Cat(eng.o_valid for eng in engines).any()),
             described.r_en.eq(done),
         ]
@@ -397,28 +394,16 @@ class OrbTop(wiring.Component):
                      result_bin.eq(Array(eng.o_bin for eng in engines)[which])]
 
         # -- record -----------------------------------------------------------------------------
-        # The start row of the beat after the one entering the start stage next, a register
-        # that advances with the beat (from stage S - 3): the band buffer keeps the row of the
-        # next one (``n_row``) and needs, for its stall of the next cycle, the row it takes
-        # when the pipeline advances, without a subtraction after ``en``.
-        assert S >= 4
-        row_bits = signed(cfg.y_bits + 2)
-        n_row2 = Signal(row_bits, name="next_start_row2", init=-_DESC)   # for pos_y = 0 (reset)
-        with m.If(en):
-            m.d.sync += n_row2.eq(Mux(pos_y[S - 3] < h, pos_y[S - 3] - _DESC, -1))
         rd = described.r_data
         m.d.comb += [
-            cells.w_valid.eq(done), cells.w_x.eq(rd[:cfg.x_bits]),
-            cells.w_y.eq(rd[cfg.x_bits:cfg.x_bits + cfg.y_bits]),
-            cells.w_score.eq(rd[cfg.x_bits + cfg.y_bits:][:sbits]),
-            cells.w_strong.eq(rd[cfg.x_bits + cfg.y_bits + sbits]),
-            cells.w_bin.eq(result_bin), cells.w_descriptor.eq(result),
-            cells.s_valid.eq(start), cells.d_valid.eq(drop),
-            # Flush beats (row ``height``) open no band: the frame's last band stays open
-            # until ``frame_done`` closes it, and a stale flush beat can not open one later.
-            cells.n_row_adv.eq(n_row2),
-            cells.frame_done.eq(frame_done),
-            cells.ending.eq(video.ending),
-            cells.errors.eq(errors),
+            out.s_valid.eq(start), out.d_valid.eq(drop),
+            out.w_valid.eq(done), out.w_x.eq(rd[:cfg.x_bits]),
+            out.w_y.eq(rd[cfg.x_bits:cfg.x_bits + cfg.y_bits]),
+            out.w_score.eq(rd[cfg.x_bits + cfg.y_bits:][:sbits]),
+            out.w_strong.eq(rd[cfg.x_bits + cfg.y_bits + sbits]),
+            out.w_bin.eq(result_bin), out.w_descriptor.eq(result),
+            out.frame_done.eq(frame_done),
+            out.candidates.eq(cells.candidates), out.overflow.eq(cells.overflow),
+            out.errors.eq(errors),
         ]
         return m

@@ -29,9 +29,10 @@ class VideoIn(wiring.Component):
 
     A frame starts with a beat whose ``tuser[0]`` is 1 and has ``height`` lines of ``width``
     pixels, each ending with ``tlast``. After its last pixel the input stalls (``tready = 0``)
-    for ``flush`` cycles while the pipeline advances on its own (``en = 1``, ``y = height``:
-    a virtual row outside the frame, so nothing in it is a keypoint), then ``frame_done``
-    pulses for one cycle and the next frame may start.
+    for ``flush`` steps while the pipeline advances on its own (``en = 1``, positions that go
+    on in raster order below the frame, from ``(0, height)``: virtual rows in which nothing
+    is a keypoint, and the late starts' patches pass), then ``frame_done`` pulses for one
+    cycle and the next frame may start.
 
     Malformed input (``orbacc.model.video`` states the same rules for the model):
 
@@ -64,7 +65,7 @@ class VideoIn(wiring.Component):
     pixel : Out(8 * P)
         The accepted pixel(s).
     x, y : Out
-        Position of the accepted beat (``y = height`` during the flush).
+        Position of the accepted beat (``y >= height`` during the flush).
     sof : Out(1)
         The accepted beat starts a frame.
     frame_done : Out(1)
@@ -88,6 +89,8 @@ class VideoIn(wiring.Component):
             raise ValueError(f"pixels_per_clock must be 1 for now, not {config.pixels_per_clock}")
         self._config = config
         self._flush = flush
+        # The flush goes on in raster order below the frame: rows height .. height + flush / w.
+        y_top = config.height + -(-flush // config.width)
         super().__init__({
             "s_axis":         In(axis_signature(PIXEL_BITS * config.pixels_per_clock)),
             "stall":          In(1),
@@ -96,7 +99,7 @@ class VideoIn(wiring.Component):
             "en":             Out(1),
             "pixel":          Out(PIXEL_BITS * config.pixels_per_clock),
             "x":              Out(config.x_bits),
-            "y":              Out(unsigned((config.height).bit_length())),
+            "y":              Out(unsigned(y_top.bit_length())),
             "sof":            Out(1),
             "frame_done":     Out(1),
             "ending":         Out(1),
@@ -236,7 +239,7 @@ class VideoIn(wiring.Component):
             with m.State("Flush"):
                 m.d.comb += [self.x.eq(x), self.y.eq(y), self.en.eq(~self.stall)]
                 with m.If(~self.stall):
-                    set_x(x + 1, x)
+                    advance()
                     m.d.sync += [count.eq(count + 1), flush_last.eq(count == self._flush - 2)]
                     with m.If(flush_last):
                         m.next = "Done"

@@ -252,24 +252,43 @@ class OrbConfig:
         return -(-self.width * self.cell_size // (16 * 256)) * 256
 
     @property
+    def start_rows(self):
+        """Rows each keypoint's description waits for its band's cell decision
+        (:func:`orbacc.model.timing.describe_delay`; 15 at the defaults, 0 with bands of at
+        most 16 rows)."""
+        from .timing import describe_delay            # timing reads this configuration
+        return describe_delay(self)
+
+    @property
     def flag_banks(self):
         """Bands whose cell flags the hardware keeps at once: a power of two at or above
-        ``4 + ceil(18 / band_rows)`` (the bands between the one being emitted and the one NMS is
-        filling, which runs at most 18 rows ahead of the description)."""
-        need = 4 + -(-18 // self.band_rows)
+        ``3 + (18 + start_rows) // band_rows``. A band's flags are cleared by its first
+        candidate and read until its last keypoint leaves the decision stage, before its last
+        start, when NMS is at most ``17 + start_rows`` rows further down."""
+        need = 3 + (18 + self.start_rows) // self.band_rows
         return 1 << (need - 1).bit_length()
 
     @property
     def keypoint_queue_depth(self):
-        """Kept candidates waiting between NMS and description (up to 18 rows behind).
+        """Kept candidates waiting between NMS and their start (``18 + start_rows`` rows).
 
         The smaller of two bounds that can not be exceeded: strict 3x3 NMS allows one
-        keypoint per 2x2 block (9 * ceil(width / 2) in 18 rows), and the bands that 18 rows
-        span hold at most ``band_depth`` kept candidates each.
+        keypoint per 2x2 block (``ceil(rows / 2) * ceil(width / 2)`` in ``rows`` rows), and
+        the bands that those rows span hold at most ``band_depth`` kept candidates each.
         """
-        nms_bound = 9 * -(-self.width // 2)
-        band_bound = (-(-18 // self.band_rows) + 1) * self.band_depth
+        rows = 18 + self.start_rows
+        nms_bound = -(-rows // 2) * -(-self.width // 2)
+        band_bound = (-(-(rows - 1) // self.band_rows) + 1) * self.band_depth
         return min(nms_bound, band_bound)
+
+    @property
+    def output_queue_depth(self):
+        """Beats of the output queue: ``2 * engines + 4``. Every start and every frame end
+        reserves a beat before it happens (the input stalls while none is free), so the
+        engines' results, which can not wait, always find room; with ``m_axis.tready`` high
+        the reservations (at most two records per engine in flight, the beats in the queue's
+        registers) never run out."""
+        return 2 * self.engines + 4
 
     @property
     def x_bits(self):

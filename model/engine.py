@@ -1,4 +1,4 @@
-"""Descriptor engines: which kept keypoints get a description (the model of ``hw/engine.py``).
+"""Descriptor engines: which surviving keypoints get a description (the model of ``hw/engine.py``).
 
 The core describes keypoints with a pool of ``config.engines`` engines. An engine copies a
 keypoint's patch as its 37 columns stream by, starting with the blurred column 18 left of the
@@ -7,7 +7,8 @@ then evaluates the 256 point pairs on its own. A keypoint *starts* in the beat o
 first column; the stream beats of one frame are its pixels in raster order, so keypoint k of
 row y at column x starts at beat index ``s = y * width + x`` (up to a constant).
 
-**Rule.** Kept keypoints (``orbacc.model.cells.band_buffer``) are taken in raster order. A
+**Rule.** The survivors of the cell rule (``orbacc.model.cells.band_buffer``; the core starts
+a description only after the keypoint's band is decided) are taken in raster order. A
 keypoint finds every engine busy and all of them still copying patches exactly when the
 ``engines`` keypoints started last all started within the 36 beats before it (``s - s_j <= 36``:
 their patches are not yet complete, and no engine can become free without the stream moving
@@ -18,7 +19,7 @@ input stalls until an engine is free, which changes only when things happen
 
 Keypoints of different rows start at least ``2 * border >= 42`` beats apart (a row of
 ``width`` beats less the columns keypoints can take, ``width - 2 * border``), so only keypoints
-of one row copy patches at the same time: a drop needs more than ``engines`` kept keypoints
+of one row copy patches at the same time: a drop needs more than ``engines`` surviving keypoints
 within 37 columns of one row. Strict 3 x 3 NMS allows at most 19 there (two columns apart),
 so with ``engines >= 19`` nothing is ever dropped: the configuration to compare with OpenCV,
 which knows no engines, on dense frames. With the default 8 engines, bundled photographs at 640 x 480 drop none, except
@@ -35,12 +36,12 @@ __all__ = ["started"]
 
 
 def started(y, x, config):
-    """Mask of the kept keypoints that an engine describes.
+    """Mask of the surviving keypoints that an engine describes.
 
     Parameters
     ----------
     y, x : arrays of int, shape (N,)
-        Kept keypoints of one frame (one level), raster order.
+        Surviving keypoints of one frame (one level), raster order.
     config : OrbConfig
         Gives ``engines`` and ``width``.
 

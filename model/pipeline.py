@@ -140,9 +140,9 @@ def candidates(image, blurred, config):
     y, x, score, strong = y[inside], x[inside], score[inside], strong[inside]
     kept, survive, overflow = cells.band_buffer(y, x, strong, config)
     described = np.zeros(len(y), bool)
-    described[kept] = engine.started(y[kept], x[kept], config)
-    dropped = int(kept.sum() - described.sum())
-    survive &= described
+    described[survive] = engine.started(y[survive], x[survive], config)
+    dropped = int(survive.sum() - described.sum())
+    survive = described
     footer = {"keypoints": int(survive.sum()), "strong": int(strong[survive].sum()),
               "weak": int((~strong[survive]).sum()), "candidates": int(len(y)),
               "overflow": overflow, "errors": 0, "dropped": dropped}

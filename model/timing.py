@@ -18,7 +18,8 @@ from . import brief as _brief
 from . import moments as _moments
 
 __all__ = ["INPUT", "LINE_BUFFER", "WINDOW", "FAST", "NMS", "GAUSSIAN", "MOMENTS", "BRIEF", "cordic",
-           "DESCRIPTION_OFFSET", "START_OFFSET", "ENGINE_COLUMNS", "ENGINE_RESULT", "ENGINE_FREE", "timing"]
+           "DESCRIPTION_OFFSET", "START_OFFSET", "ENGINE_COLUMNS", "ENGINE_RESULT", "ENGINE_FREE",
+           "DECISION_MARGIN", "describe_delay", "timing"]
 
 #: Input register: clock cycles from the cycle in which the input accepts a beat (and decides
 #: that the pipeline advances) to the cycle in which the pipeline takes it (``hw/top.py``).
@@ -55,6 +56,46 @@ START_OFFSET = _brief.REACH - 3
 #: Rows and columns from the beat at the BRIEF input to the description centre: the pattern's
 #: reach plus the blur's radius.
 DESCRIPTION_OFFSET = _brief.REACH + 3
+#: En-cycles the cell decision of a band must precede the start of its first keypoint: the
+#: decision stage of ``hw/cells.py`` takes a decided keypoint from the queue, looks its cell up
+#: and writes the survivor into the head queue, which the engines' stall reads a cycle before
+#: the start (four clock cycles, at least as many as en-cycles), with room to spare.
+DECISION_MARGIN = 8
+
+
+def _stages(config):
+    """(start_stage, candidate_stage, candidate_offset) of :func:`timing`, without the delay."""
+    l_cordic = cordic(config)
+    lag = DESCRIPTION_OFFSET - _moments.RADIUS
+    blur_delay = max(0, MOMENTS + l_cordic + 1 - (lag + LINE_BUFFER + GAUSSIAN))
+    brief_in = LINE_BUFFER + GAUSSIAN + blur_delay + LINE_BUFFER
+    if config.blur_before_fast:
+        fast_stage, fast_offset = brief_in + WINDOW + FAST, 6
+    else:
+        fast_stage, fast_offset = LINE_BUFFER + WINDOW + FAST, 3
+    return brief_in, fast_stage + LINE_BUFFER + WINDOW + NMS, fast_offset + 1
+
+
+def describe_delay(config):
+    """Rows every start waits so that its band's cell decision comes first (``start_rows``).
+
+    Keypoints are described only when they survive the cell rule, which is known for a band
+    once NMS has passed its last row. The start of a keypoint (x, y) is the beat
+    (x - START_OFFSET, y + DESCRIPTION_OFFSET + D) at the start stage; the band of rows
+    r .. r + band_rows - 1 is decided when the candidate stage's centre reaches row
+    r + band_rows (the beat of column 0, row r + band_rows + candidate_offset). D is the
+    smallest count of rows for which the band's first possible keypoint (x = border, y = r)
+    starts :data:`DECISION_MARGIN` en-cycles after that, whatever r: the raw and blurred line
+    buffers hold D rows more than the patch (``2 * D * width`` bytes), in place of band
+    banks of whole records.
+    """
+    start_stage, candidate_stage, co = _stages(config)
+    w = config.width
+    d = 0
+    while ((DESCRIPTION_OFFSET + d - config.band_rows - co) * w
+           + config.border - START_OFFSET + start_stage - candidate_stage) < DECISION_MARGIN:
+        d += 1
+    return d
 
 
 def cordic(config):
@@ -76,14 +117,22 @@ def timing(config):
     """Return the pipeline's stage numbers and delays for a configuration (a dict).
 
     Keys: ``fast_stage``, ``fast_offset``, ``candidate_stage``, ``candidate_offset``,
-    ``blur_delay``, ``bin_delay``, ``brief_in``, ``start_stage``, ``moments_delay``, ``flush``.
+    ``blur_delay``, ``bin_delay``, ``brief_in``, ``start_stage``, ``moments_delay``,
+    ``start_rows`` (:func:`describe_delay`), ``line_rows`` (rows of the raw and blurred line
+    buffers: the patch's 37 and ``start_rows``) and ``flush``.
 
     ``brief_in`` is the stage at which the blurred column of a beat reaches the descriptor
     engines; the beat at ``start_stage`` (= ``brief_in``) 15 columns left of a keypoint and
     21 rows below it carries the patch's first column, so the keypoint starts there; its
     moments are tagged ``moments_delay`` stages later (at stage ``LINE_BUFFER``, 15 columns
     right of it), and its bin reaches the engines ``bin_delay`` stages after the CORDIC, with the patch's
-    next-to-last column (the engine takes the bin before the patch is complete).
+    next-to-last column (the engine takes the bin before the patch is complete). All of this
+    happens ``start_rows`` rows later than the keypoint's patch first allows, after its cell
+    decision; the moments' disc is read as many rows further up the raw line buffer.
+
+    ``flush`` counts the steps after a frame's last pixel: until the beat of the last column
+    of the last possible keypoint's patch has reached the start stage, and the last
+    candidate the cell filter, with two steps to spare.
     """
     l_cordic = cordic(config)
     # A tag injected at stage LINE_BUFFER leaves the CORDIC after MOMENTS + l_cordic
@@ -106,10 +155,17 @@ def timing(config):
         fast_stage = LINE_BUFFER + WINDOW + FAST
         fast_offset = 3
     candidate_stage = fast_stage + LINE_BUFFER + WINDOW + NMS
+    rows = describe_delay(config)
+    # Beats after the frame's last one (index w * h - 1) up to the last patch column of the
+    # keypoint at (w - 1 - border, h - 1 - border): rows beyond the frame when the start waits.
+    w, h, b = config.width, config.height, config.border
+    last = (h - 1 - b + DESCRIPTION_OFFSET + rows) * w + (w - 1 - b) - START_OFFSET + ENGINE_COLUMNS - 1
+    beyond = max(0, last - (w * h - 1))
     return {
         "fast_stage": fast_stage, "fast_offset": fast_offset,
         "candidate_stage": candidate_stage, "candidate_offset": fast_offset + 1,
         "blur_delay": blur_delay, "bin_delay": bin_delay,
         "brief_in": brief_in, "start_stage": brief_in, "moments_delay": moments_delay,
-        "flush": max(brief_in, candidate_stage) + 2,
+        "start_rows": rows, "line_rows": ENGINE_COLUMNS + rows,
+        "flush": beyond + max(brief_in, candidate_stage) + 2,
     }
