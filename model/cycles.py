@@ -14,32 +14,34 @@ Conventions
   ``m_axis.tready`` at cycle n is ``ready(n)``.
 * A *stall* is a cycle in which a beat is offered and not accepted.
 
-The control it reproduces (``hw/video.py``, ``hw/cells.py``, ``hw/top.py``):
+The control it reproduces (``hw/video.py``, ``hw/cells.py``, ``hw/records.py``, ``hw/top.py``):
 
 * The pixel pipeline advances (``en``) on each accepted pixel, on each padding pixel of a broken
-  frame and on each of the ``flush`` steps after a frame; it holds otherwise. The input decides
-  in cycle n, and the pipeline advances in cycle n + 1 (the enable, the beat and ``frame_done``
-  are registers); the input's ``stall`` in cycle n is the pipeline's condition for cycle
-  n + 1, on the pipeline's state of that cycle.
-* A kept keypoint (x, y) starts at the start stage ``start_stage``, in the en-cycle of the beat
-  (x - 15, y + 21): the first free engine (lowest index) takes it and copies one column per
-  en-cycle; 36 en-cycles later its patch is complete, and counted in clock cycles from that
-  one the engine's result comes ``ENGINE_RESULT`` cycles later and the engine is free again
-  ``ENGINE_FREE`` cycles later (``orbacc.model.timing``). With every engine busy the keypoint
-  is dropped if all of them are still copying (``orbacc.model.engine``), else the whole
-  pipeline holds until one is free.
-* The start stage opens band j of a frame when the beat of row ``j * band_rows + 21``, column 0,
-  moves into it; band j-1 then begins closing, and closes (is queued for emission) in the
-  first cycle in which all its started keypoints have their records. Opening a band whose bank
-  (band sequence parity) is still being emitted holds the pipeline (``stall``; the 4-entry
-  event queue never holds more than two events, one per bank). The last band of a frame begins closing with ``frame_done``, one cycle
-  after the flush, which waits while a band is still closing.
-* Emission reads a closed band one record per cycle (when the 8-entry output queue has room for
-  four more), each record reaching the survival test two cycles after its read (a register per
-  bank behind the block RAMs, then the emitted bank's), sends its survivors, clears the bank
-  three cycles after the last read,
-  and after the last band of a frame sends the footer. Both queues are ``amaranth.lib.fifo.SyncFIFOBuffered``:
-  a beat written at cycle n can be read from cycle n + 2.
+  frame and on each of the ``flush`` steps after a frame (positions that go on in raster
+  order below the frame); it holds otherwise. The input decides in cycle n, and the pipeline
+  advances in cycle n + 1 (the enable, the beat and ``frame_done`` are registers); the
+  input's ``stall`` in cycle n is the pipeline's condition for cycle n + 1, on the
+  pipeline's state of that cycle.
+* A kept candidate enters the keypoint queue in the en-cycle in which NMS decides it (the
+  candidate stage holds the beat ``candidate_offset`` columns and rows after it). The queue's
+  oldest keypoint leaves it once the candidate stage's centre row is past its band (or past
+  the last row that can hold a candidate), into the decision register; from there a survivor
+  goes into the three-entry head queue when it has room, and a keypoint its cell rule throws
+  away is discarded. The queues are ``amaranth.lib.fifo.SyncFIFOBuffered``: a beat written
+  at cycle n can be read from cycle n + 2.
+* The head keypoint (x, y) starts at the start stage ``start_stage``, in the en-cycle of the
+  beat (x - 15, y + 21 + start_rows): the first free engine (lowest index) takes it and
+  copies one column per en-cycle; 36 en-cycles later its patch is complete, and counted in
+  clock cycles from that one the engine's result comes ``ENGINE_RESULT`` cycles later and
+  the engine is free again ``ENGINE_FREE`` cycles later (``orbacc.model.timing``). With every
+  engine busy the keypoint is dropped if all of them are still copying
+  (``orbacc.model.engine``), else the whole pipeline holds until one is free; with an engine
+  free it holds while the output queue has no beat to reserve.
+* Records go into the output queue (``output_queue_depth`` beats) as the engines deliver
+  them. Every start and every ``frame_done`` reserves a beat: ``used`` counts them, less the
+  beats read one cycle late, and a start or frame end may come in the next cycle only while
+  ``used <= depth - 2`` (the pipeline, or ``frame_done``, waits otherwise). A frame's footer
+  is written once none of its started keypoints has a record to come.
 """
 
 import collections
@@ -55,8 +57,6 @@ __all__ = ["Duty", "Sequence", "duty", "pattern_from_dict", "pattern_dict", "Tim
            "simulate", "pipeline_timing", "frame_period", "footer_latency", "footer_latency_bound",
            "first_difference"]
 
-_EVENT_DEPTH = 4
-_OUT_DEPTH = 8
 _DESC = 21
 
 
@@ -222,9 +222,9 @@ class _Fifo:
         return read
 
 
-def _bands(image, config):
-    """The kept keypoints of a frame: per band, the survive flag of each described record in
-    order; and the kept keypoints ``(y, x, described)`` in raster order."""
+def _keypoints(image, config):
+    """The kept candidates of a frame in raster order, as ``(y, x, survive, described)`` arrays
+    (``described``: a survivor that an engine takes), and the most kept in one band."""
     blurred = blur(image, config.gaussian)
     corners = fast.detect(blurred if config.blur_before_fast else image, config)
     keep = nms.suppress(corners, image.shape)
@@ -232,13 +232,11 @@ def _bands(image, config):
     inside = cells.in_border(y, x, config)
     y, x, strong = y[inside], x[inside], strong[inside]
     kept, survive, _ = cells.band_buffer(y, x, strong, config)
+    described = np.zeros(len(y), bool)
+    described[survive] = engine.started(y[survive], x[survive], config)
     ky, kx = y[kept], x[kept]
-    described = engine.started(ky, kx, config)
-    bands = collections.defaultdict(list)
-    for yy, s, d in zip(ky, survive[kept], described):
-        if d:
-            bands[int(yy) // config.band_rows].append(bool(s))
-    return bands, ky, kx, described
+    per_band = np.bincount(ky // config.band_rows) if len(ky) else np.zeros(1, int)
+    return ky, kx, survive[kept], described[kept], int(per_band.max())
 
 
 def frame_period(config):
@@ -248,42 +246,29 @@ def frame_period(config):
 
 
 def footer_latency(config):
-    """Cycles from the last pixel of a frame to its footer, with nothing in its last band and no
+    """Cycles from the last pixel of a frame to its footer, with no keypoint and no
     backpressure (measured with :func:`simulate` on a flat frame; it depends on the pipeline's
-    stages only, not on the frame size)."""
+    stages and the flush only)."""
     side = 1 << (max(64, 2 * config.border + 2) - 1).bit_length()
     small = config.replace(width=side, height=side, cell_size=min(config.cell_size, side))
     flat = np.zeros((side, side), np.uint8)
     timeline = simulate(video.beats_of(flat), small)
-    return timeline.outputs[-1][0] - timeline.inputs[-1]
+    extra = pipeline_timing(config)["flush"] - pipeline_timing(small)["flush"]
+    return timeline.outputs[-1][0] - timeline.inputs[-1] + extra
 
 
 def footer_latency_bound(config):
     """Most cycles from the last pixel of a frame to its footer while ``m_axis.tready`` stays
-    high: :func:`footer_latency` plus one cycle per record still to be emitted, which are at
-    most those of the last two bands (the band before the last may close only a line and the
-    flush before the frame ends, and each band holds at most ``band_depth`` records). With the
-    output held back the footer waits for it, without bound."""
-    return footer_latency(config) + 2 * config.band_depth
-
-
-def _queue_peak(ky, kx, config, t):
-    """Most keypoints waiting between NMS and their description in one frame.
-
-    A kept keypoint enters the queue when NMS decides it (the beat ``candidate_offset`` rows
-    and columns after it) and leaves when it starts or is dropped (the beat 15 columns before
-    and 21 rows after it, at ``start_stage``); both are beats of the same raster, so the count
-    follows from beat indices alone.
-    """
-    if len(ky) == 0:
-        return 0
-    w = config.width
-    co = t["candidate_offset"]
-    push = (ky + co) * w + kx + co + t["candidate_stage"]
-    pop = (ky + _DESC) * w + kx - timing.START_OFFSET + t["start_stage"]
-    moments = np.concatenate([push * 2 + 1, pop * 2])   # at equal times the pop comes first
-    delta = np.concatenate([np.ones(len(push), int), -np.ones(len(pop), int)])
-    return int(np.cumsum(delta[np.argsort(moments, kind="stable")]).max())
+    high: :func:`footer_latency`, the last record's ``ENGINE_RESULT`` cycles, and for every
+    keypoint that can start after the last pixel (strict 3x3 NMS allows one per 2x2 block of
+    the rows whose starts lie in the flush) one engine's cycles per keypoint, which bounds the
+    stalls it can cause. With the output held back the footer waits for it, without bound."""
+    t = pipeline_timing(config)
+    b = config.border
+    rows = max(0, 22 + t["start_rows"] - b)            # keypoint rows h - 22 - D .. h - 1 - b
+    late = -(-rows // 2) * -(-(config.width - 2 * b) // 2)
+    per_keypoint = timing.ENGINE_COLUMNS - 1 + timing.ENGINE_FREE
+    return footer_latency(config) + timing.ENGINE_RESULT + late * per_keypoint
 
 
 def simulate(beats, config, valid=None, ready=None, max_cycles=None):
@@ -313,33 +298,39 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
     w, h = config.width, config.height
     rows = config.band_rows
     S = t["start_stage"]
+    C = t["candidate_stage"]
+    co = t["candidate_offset"]
+    desc = _DESC + t["start_rows"]
     flush = t["flush"]
-    bands_per_frame = -(-h // rows)
     n_engines = config.engines
+    depth = config.output_queue_depth
+    last_row = h - config.border                      # first row that holds no candidate
 
     frames = [f for f in video.frames(beats, config) if f.complete]
-    contents = [_bands(f.image, config) for f in frames]
-    # Start beats of the kept keypoints, frame by frame, in order: ((x, y), frame).
-    starts = [((int(kx) - timing.START_OFFSET, int(ky) + _DESC), f)
-              for f, c in enumerate(contents) for ky, kx in zip(c[1], c[2])]
-    head = 0
+    # Per frame: the beat at the candidate stage that queues each kept candidate, with the
+    # keypoint's start beat, its band's last row and whether it survives the cell rule.
+    queued, band_peak = [], 0
+    for f in frames:
+        ky, kx, survive, _, peak = _keypoints(f.image, config)
+        band_peak = max(band_peak, peak)
+        queued.append({(int(xx) + co, int(yy) + co): ((int(xx) - timing.START_OFFSET, int(yy) + desc),
+                                                       int(yy) | (rows - 1), bool(s))
+                       for yy, xx, s in zip(ky, kx, survive)})
     frame_index = 0                                  # frame being received by the core
 
     # -- state (all reset to zero, as the RTL's) ------------------------------------------------
     state, x, y, count, held, held_tlast = "Wait", 0, 0, 0, False, False
-    pos = collections.deque([(0, 0, -1)] * (S + 1), maxlen=S + 1)   # (x, y, frame) per stage
-    open_valid, open_band, open_frame, open_bank_bit = False, 0, -1, 0
-    closing, closing_left, closing_event = False, 0, None
-    outstanding = 0
+    depth_pos = max(S, C) + 1
+    pos = collections.deque([(0, 0, -1)] * depth_pos, maxlen=depth_pos)   # (x, y, frame)
+    queue, head_q = _Fifo(config.keypoint_queue_depth - 4), _Fifo(3)
+    decision = None                                  # (start, frame, band_last, survive)
+    queue_peak = 0
     # Engines: columns still to copy (0: not copying), cycle from which free, and results.
     left = [0] * n_engines
     free_at = [0] * n_engines
     results = collections.deque()                    # cycles of the records to come, in order
-    busy, base = [False, False], 0
-    events, out = _Fifo(_EVENT_DEPTH), _Fifo(_OUT_DEPTH)
-    emit, ev, index = "Idle", None, 0
-    inflight, inflight_survive, loaded, loaded_survive = False, False, False, False
-    fetched, fetched_survive = False, False
+    out = _Fifo(depth)
+    used, read_d, outstanding, pending = 0, False, 0, False
 
     # The input decides in cycle n what the pipeline does in cycle n + 1: the enable, the beat
     # and frame_done are registers between them (``en``, ``beat``, ``frame_done``).
@@ -351,18 +342,10 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
     n_footers = len(frames)
     cycle = 0
 
-    def band_opening():
-        """The start stage opens a band with the next beat: (opening, band, bank, frame)."""
-        nx, ny, nf = pos[S - 2]
-        n_row = ny - _DESC
-        n_valid = ny < h and 0 <= n_row < h
-        n_band = n_row // rows if n_valid else 0
-        return (n_valid and (not open_valid or n_band != open_band), n_band,
-                (base + n_band) & 1, nf)
-
     def head_at_start():
         sx, sy, sf = pos[S - 1]
-        return head < len(starts) and starts[head] == ((sx, sy), sf)
+        hd = head_q.reg
+        return hd is not None and hd[0] == (sx, sy) and hd[1] == sf
 
     def free_engines(now):
         return [k for k in range(n_engines) if left[k] == 0 and now >= free_at[k]]
@@ -372,7 +355,6 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
         if cycle >= limit:
             raise RuntimeError(f"the core made no progress in {limit} cycles")
         # -- the pipeline, combinational ------------------------------------------------------------
-        opening, n_band, n_bank, nf = band_opening()
         match = head_at_start()
         # The engines matter only to a keypoint at the start stage.
         free = free_engines(cycle) if match else []
@@ -380,24 +362,24 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
         start = en and match and bool(free)
         drop = en and match and not free and copying
         w_valid = bool(results) and results[0] == cycle
-        to_closing = closing and closing_left != 0
-        begin = open_valid and ((en and opening) or frame_done)
-        close = closing and closing_left == 0 and events.w_rdy
-
-        # Emission.
-        ev_r_en = emit == "Idle"
-        issue, out_w, out_data, band_done = False, False, None, False
-        if emit == "Band":
-            issue = index < len(ev[1]) and out.level < _OUT_DEPTH - 4
-            band_done = (index == len(ev[1]) and not inflight and not fetched
-                         and not loaded)
-        if loaded and loaded_survive:
-            out_w, out_data = True, False
-        footer_write = emit == "Footer" and out.w_rdy
-        if footer_write:
-            out_w, out_data = True, True
-        r_en = ready(cycle)
-        if r_en and out.reg is not None:
+        room = used <= depth - 2
+        # The cell filter: the candidate this beat queues, and the decision.
+        cx, cy, cf = pos[C - 1]
+        push = None
+        if en and 0 <= cf < len(queued):
+            push = queued[cf].get((cx, cy))
+            if push is not None:
+                push = (push[0], cf, push[1], push[2])
+        c_row = cy - co
+        q_head = queue.reg
+        decided = q_head is not None and (c_row > q_head[2] or c_row >= last_row)
+        leave = decision is not None and (not decision[3] or head_q.w_rdy)
+        take = decided and (decision is None or leave)
+        queue_peak = max(queue_peak, queue.level + (decision is not None) + head_q.level)
+        # Records.
+        read = out.reg is not None and ready(cycle)
+        write_footer = pending and outstanding == 0 and not w_valid and not frame_done
+        if read:
             outputs.append((cycle, out.reg))
             footers += out.reg
 
@@ -412,53 +394,31 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
                         results.append(cycle + timing.ENGINE_RESULT)
         if start:
             left[free[0]] = timing.ENGINE_COLUMNS - 1
-        if start or drop:
-            head += 1
         if w_valid:
             results.popleft()
         if en:
             pos.appendleft(beat)
-        # Cells: bands, banks, closing.
-        event = closing_event if close else None
-        if w_valid and to_closing:
-            closing_left -= 1
+        into_head = decision is not None and decision[3]
+        got = queue.step(push is not None, push, take)
+        head_q.step(into_head, decision, start or drop)
+        if take:
+            decision = got
+        elif leave:
+            decision = None
+        # Records.
+        used += int(start or frame_done) - int(read_d)
+        read_d = read
         outstanding += int(start) - int(w_valid)
-        if close:
-            closing = False
-        if begin:
-            f_contents = contents[open_frame][0] if 0 <= open_frame < len(contents) else {}
-            closing = True
-            closing_left = outstanding                   # after this cycle's start and record
-            closing_event = (open_bank_bit, f_contents.get(open_band, []), frame_done)
-        if en and opening:
-            open_valid, open_band, open_frame = True, n_band, nf
-            open_bank_bit = n_bank
-            busy[n_bank] = True
         if frame_done:
-            open_valid = False
-            base = (base + bands_per_frame) & 1
-        got = events.step(close, event, ev_r_en)
-        # Emission.
-        if emit == "Idle" and got is not None:
-            emit, ev, index = "Band", got, 0
-        elif emit == "Band":
-            if issue:
-                index += 1
-            if band_done:
-                busy[ev[0]] = False
-                emit = "Footer" if ev[2] else "Idle"
-        elif emit == "Footer" and footer_write:
-            emit = "Idle"
-        loaded, loaded_survive = fetched, fetched_survive
-        fetched, fetched_survive = inflight, inflight_survive
-        inflight_survive = ev[1][index - 1] if issue else False
-        inflight = issue
-        out.step(out_w, out_data, r_en)
+            pending = True
+        elif write_footer:
+            pending = False
+        out.step(w_valid or write_footer, write_footer, ready(cycle))
 
         # -- stall: the pipeline's condition in the next cycle, on its next state ---------------
-        opening, _, n_bank, _ = band_opening()
-        engine_stall = (head_at_start() and not free_engines(cycle + 1) and not all(left))
-        stall = (opening and busy[n_bank]) or (state == "Done" and closing) or engine_stall
+        nxt = free_engines(cycle + 1)
+        engine_stall = head_at_start() and ((not nxt and not all(left)) or (bool(nxt) and not room))
+        stall = engine_stall or (state == "Done" and not room)
 
         # -- the input, combinational -----------------------------------------------------------------
         if not offering and i < len(beats) and valid(cycle):
@@ -517,7 +477,8 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
             else:
                 x, y = (0, y + 1) if x == w - 1 else (x + 1, y)
         elif state == "Flush" and not stall:
-            x, count = x + 1, count + 1
+            x, y = (0, y + 1) if x == w - 1 else (x + 1, y)
+            count += 1
             if count == flush:
                 state = "Done"
         elif state == "Done" and done_in:
@@ -528,8 +489,5 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
             offering = False
         cycle += 1
 
-    peaks = {"event_queue": events.peak, "output_queue": out.peak,
-             "band_records": max((len(v) for c in contents for v in c[0].values()), default=0),
-             "keypoint_queue": max((_queue_peak(c[1], c[2], config, t) for c in contents),
-                                   default=0)}
+    peaks = {"output_queue": out.peak, "band_records": band_peak, "keypoint_queue": queue_peak}
     return Timeline(inputs, outputs, stalls, peaks, outputs[-1][0] + 1 if outputs else 0)

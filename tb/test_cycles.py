@@ -18,7 +18,7 @@ def rtl_timeline(config, beats, footers, valid, ready):
         await drive(ctx, dut, beats, footers, valid, ready, timeline=got)
         status = ctx.get(dut.status)
         got["peaks"] = {name: int(getattr(status, "peak_" + name)) for name in
-                        ("keypoint_queue", "band_records", "event_queue", "output_queue")}
+                        ("keypoint_queue", "band_records", "output_queue")}
 
     simulate(dut, bench)
     return got["inputs"], got["outputs"], got["stalls"], got["peaks"]
@@ -46,7 +46,7 @@ DENSE = dict(cell_size=8, threshold_low=1, threshold_high=5)
                  marks=pytest.mark.slow),
     (["noise"], {"cell_size": 0, **{k: DENSE[k] for k in ("threshold_low", "threshold_high")}},
      0.9, 0.02),                                        # one-row bands
-], ids=["free", "valid-gaps", "backpressure", "both-bank-stall", "rows"])
+], ids=["free", "valid-gaps", "backpressure", "both", "rows"])
 def test_cycles_match_rtl(frames, changes, valid_duty, ready_duty):
     config = OrbConfig(**{**BASE, **changes})
     images = {**FRAMES, "dots": _dots()}
@@ -58,6 +58,20 @@ def test_cycles_match_rtl(frames, changes, valid_duty, ready_duty):
     assert model.outputs == rtl[1]
     assert model.stalls == rtl[2]
     assert model.peaks == rtl[3]
+
+
+def test_cycles_match_rtl_when_starts_wait_and_the_output_is_full():
+    """Bands of 32 rows: every start waits 15 rows for its band's decision, the last ones into
+    the flush; two engines, and a sink that takes nothing for 7,000 cycles, so that the
+    engines and the output queue's reservations both hold the input (the queue fills)."""
+    config = OrbConfig(**{**BASE, **DENSE, "cell_size": 32, "engines": 2})
+    assert timing(config)["start_rows"] == 15
+    beats = [b for name in ("camera", "noise") for b in video.beats_of(FRAMES[name])]
+    valid, ready = cycles.duty(0.8, 11), cycles.Sequence([0] * 7000)
+    model = cycles.simulate(beats, config, valid, ready)
+    assert model.peaks["output_queue"] >= config.output_queue_depth - 1
+    assert (model.inputs, model.outputs, model.stalls, model.peaks) == \
+        rtl_timeline(config, beats, 2, valid, ready)
 
 
 @pytest.mark.slow
