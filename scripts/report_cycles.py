@@ -93,10 +93,10 @@ def main(argv=None):
             w["stalls_slow"], w["dropped"])))
     print("latency = cycles from the pixel that completes a keypoint's patch to its record; "
           "stalls = input cycles refused in one frame (the flush after the frame is "
-          f"{rows[0][2]['flush'] + 1} of them; the rest wait for a free descriptor engine, for "
-          "the band before the last at the end of the frame, or for a bank still being emitted); "
-          "band depth for zero overflow = admitted peak; dropped = kept keypoints that found "
-          "every engine copying a patch.")
+          f"{rows[0][2]['flush'] + 1} of them; the rest wait for a free descriptor engine or, "
+          "with the slow output, for a free beat of the output queue); "
+          "band depth for zero overflow = admitted peak; dropped = surviving keypoints that "
+          "found every engine copying a patch.")
     return 0
 
 

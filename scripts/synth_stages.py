@@ -25,6 +25,7 @@ from orbacc.hw.gaussian import Gaussian
 from orbacc.hw.linebuffer import LineBuffer
 from orbacc.hw.moments import Moments
 from orbacc.hw.nms import Nms
+from orbacc.hw.records import Records
 from orbacc.hw.resize import Resize
 from orbacc.hw.video import VideoIn
 from orbacc.model import ConfigError, OrbConfig
@@ -41,6 +42,7 @@ STAGES = {
     "brief": Brief,
     "engine": BriefEngine,
     "cells": Cells,
+    "records": Records,
     # Level 1 from level 0 (a configuration of one level is given a second one to size it).
     "resize": lambda c: Resize(c if c.levels > 1 else c.replace(levels=2), 1),
 }

@@ -115,7 +115,10 @@ def check(config, names, **kwargs):
     ({"blur_before_fast": True, "fast_arc": 12}, ["camera"]),
     ({"cell_size": 0, "gaussian": 10}, ["astronaut", "flat"]),
     ({"band_capacity": 4, "cell_size": 8}, ["noise"]),  # band overflow, counted
-], ids=["default", "bins32-sad", "blur-arc12", "cells0-q10", "overflow"])
+    # Bands of 32 rows: every start waits 15 rows for its band's decision, the last ones in
+    # the flush; two engines, so that some keypoints are dropped.
+    ({"cell_size": 32, "engines": 2}, ["camera", "noise"]),
+], ids=["default", "bins32-sad", "blur-arc12", "cells0-q10", "overflow", "cells32-late-starts"])
 def test_top_bit_exact(changes, names):
     check(OrbConfig(**{**BASE, **changes}), names)
 

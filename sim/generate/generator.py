@@ -50,7 +50,7 @@ def manifest(config, text, *, top=TOP_NAME):
             "latency_cycles": (model_timing.INPUT + t["start_stage"]
                                + model_timing.ENGINE_RESULT),
             "latency_note": "from the pixel that completes a keypoint's patch to its record in "
-                            "the band buffer: one cycle of input register, start_stage "
+                            "the output queue: one cycle of input register, start_stage "
                             "en-cycles (accepted pixels or flush steps) to the descriptor "
                             "engine, then engine_result_cycles clock cycles of evaluation",
             "engines": config.engines,
@@ -61,22 +61,23 @@ def manifest(config, text, *, top=TOP_NAME):
             "footer_latency_cycles": cycles.footer_latency(config),
             "footer_latency_max_cycles": cycles.footer_latency_bound(config),
             "footer_latency_note": "cycles from the last pixel to the footer: the minimum, "
-                                   "when the last two bands hold no record; at most the "
-                                   "maximum (one more cycle per record still to be emitted) "
-                                   "while m_axis__tready stays high; a sink that holds "
-                                   "tready low delays the footer without bound",
+                                   "when no keypoint is described after the last pixel; at "
+                                   "most the maximum (the last record's evaluation and one "
+                                   "engine's cycles per keypoint that can start in the "
+                                   "flush) while m_axis__tready stays high; a sink that "
+                                   "holds tready low delays the footer without bound",
             "throughput": "one pixel per cycle while the output takes every beat; the input "
                           "stalls for the flush after each frame, while every descriptor engine "
                           "is busy as a keypoint's patch begins (one engine takes a keypoint per "
                           "engine_cycles_per_keypoint cycles; when all of them are still "
                           "copying patches the keypoint is dropped instead, counted in the "
-                          "footer's dropped), at the end of a frame until the band before the "
-                          "last has its records, and when the bank of a band is still being "
-                          "emitted as the description reaches the band after next (possible "
-                          "only when m_axis__tready is low for long)",
+                          "footer's dropped), and while the output queue has no free beat "
+                          "to reserve for the next record or footer (only when "
+                          "m_axis__tready is low for long)",
             "band_rows": config.band_rows, "band_depth": config.band_depth,
             "keypoint_queue_depth": config.keypoint_queue_depth,
-            "line_buffer_rows": {"raw": 37, "blurred": 37, "score": 3},
+            "output_queue_depth": config.output_queue_depth,
+            "line_buffer_rows": {"raw": t["line_rows"], "blurred": t["line_rows"], "score": 3},
         },
     }
 

@@ -1060,16 +1060,15 @@ FOOTER_MEANINGS = {
     "strong": "of which strong",
     "weak": "of which weak",
     "candidates": "corners that passed NMS before the cell filter",
-    "overflow": "records the band buffer could not hold (dropped, counted)",
+    "overflow": "admitted candidates beyond band_depth in their band (dropped, counted)",
     "errors": "error flags of the frame (below)",
-    "dropped": "kept keypoints that found every descriptor engine copying a patch (not sent)",
+    "dropped": "surviving keypoints that found every descriptor engine copying a patch (not sent)",
 }
 #: Short names of the footer's error flags, by bit (``orbacc.model.records.ERRORS``).
 ERROR_NAMES = {0: "BAD_LINE", 1: "EARLY_START", 2: "STRAY_PIXELS"}
 STATUS_MEANINGS = {
     "peak_keypoint_queue": "most keypoints waiting for their description since reset",
-    "peak_band_records": "most records held in one band of the band buffer since reset",
-    "peak_event_queue": "most band events queued since reset",
+    "peak_band_records": "most candidates kept in one band of cells since reset",
     "peak_output_queue": "most beats in the output queue since reset",
 }
 
