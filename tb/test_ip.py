@@ -260,7 +260,9 @@ def test_manifest(folders):
     by_path = {m["path"]: m for m in macro["memories"]}
     assert by_path["cam_top.raw_lines.mem"]["width"] % 8 == 0           # rows of 8-bit pixels
     assert by_path["cam_top.raw_lines.mem"]["depth"] == config.width
-    assert by_path["cam_top.cells.bank0"]["depth"] == config.band_depth
+    # The queues' storage is a word short of their depth (SyncFIFOBuffered's output register).
+    assert by_path["cam_top.cells.queue.storage"]["depth"] == config.keypoint_queue_depth - 5
+    assert by_path["cam_top.records.out.storage"]["depth"] == config.output_queue_depth - 1
     assert all(m["bits"] == m["width"] * m["depth"] for m in macro["memories"])
     assert macro["memory_bits"] == sum(m["bits"] for m in macro["memories"])
     # A table keeps its contents in every style; the other memories start from nothing or zero.
