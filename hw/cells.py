@@ -9,10 +9,10 @@ throws away and no record waits for a decision.
   band has fewer than ``band_depth`` of them and go into the keypoint queue, the rest are
   counted as overflow. A band's flags are cleared by its first candidate; ``flag_banks``
   bands keep theirs at once (bank = band modulo ``flag_banks``).
-* **Decision**: the queue's oldest keypoint leaves it once the candidate stage has passed the
-  last row of its band (``c_row`` beyond it, or beyond the last row that can hold a
-  candidate), into a register where its cell's flag, now final, is read: a survivor (strong,
-  or its cell has no strong candidate) goes on into the head queue, the others are discarded.
+* **Decision**: the queue's oldest keypoint waits in a register until the candidate stage has
+  passed the last row of its band (``c_row`` beyond it, or beyond the last row that can hold
+  a candidate); then its cell's flag, now final, is read: a survivor (strong, or its cell has
+  no strong candidate) goes on into the head queue, the others are discarded.
   The top's timing (``orbacc.model.timing.describe_delay``) makes every start come
   ``DECISION_MARGIN`` en-cycles after its band's decision.
 * **Head** (``k_*``): the oldest survivor, for the start stage, which pops it (``k_pop``)
@@ -196,26 +196,26 @@ class Cells(wiring.Component):
                 lo += f
             return out
 
-        q_x, q_y, q_score, q_strong = unpack(kq.r_data)
-        # The oldest keypoint's band is decided once the candidate stage has left its last row,
-        # or the last row that can hold a candidate.
-        decided = Signal(name="decided")
-        band_last = Signal(c.y_bits, name="queue_band_last")
-        m.d.comb += [band_last.eq(q_y | (c.band_rows - 1)),
-                     decided.eq((self.c_row > band_last)
-                                | (self.c_row >= c.height - c.border))]
+        # The queue's oldest keypoint moves into the decision register as soon as that is free
+        # (the block RAM's output goes into a register, not into logic); it leaves once the
+        # candidate stage has left the last row of its band, or the last row that can hold a
+        # candidate, and its cell's flag, now final, says whether it goes on into the head.
         d_valid = Signal(name="decision_valid")
         d_word = Signal(width, name="decision_word")
         d_x, d_y, d_score, d_strong = unpack(d_word)
+        decided = Signal(name="decided")
+        band_last = Signal(c.y_bits, name="decision_band_last")
         survive = Signal(name="survive")
         leave = Signal(name="decision_leave")
         take = Signal(name="decision_take")
         m.d.comb += [
+            band_last.eq(d_y | (c.band_rows - 1)),
+            decided.eq((self.c_row > band_last) | (self.c_row >= c.height - c.border)),
             survive.eq(d_strong | ~flags[bank_of(d_y)].bit_select(cell_of(d_x), 1)),
-            leave.eq(d_valid & (~survive | kh.w_rdy)),
-            kh.w_en.eq(d_valid & survive),
+            leave.eq(d_valid & decided & (~survive | kh.w_rdy)),
+            kh.w_en.eq(d_valid & decided & survive),
             kh.w_data.eq(d_word),
-            take.eq(kq.r_rdy & decided & (~d_valid | leave)),
+            take.eq(kq.r_rdy & (~d_valid | leave)),
             kq.r_en.eq(take),
         ]
         with m.If(take):

@@ -24,10 +24,10 @@ The control it reproduces (``hw/video.py``, ``hw/cells.py``, ``hw/records.py``, 
   pipeline's state of that cycle.
 * A kept candidate enters the keypoint queue in the en-cycle in which NMS decides it (the
   candidate stage holds the beat ``candidate_offset`` columns and rows after it). The queue's
-  oldest keypoint leaves it once the candidate stage's centre row is past its band (or past
-  the last row that can hold a candidate), into the decision register; from there a survivor
-  goes into the three-entry head queue when it has room, and a keypoint its cell rule throws
-  away is discarded. The queues are ``amaranth.lib.fifo.SyncFIFOBuffered``: a beat written
+  oldest keypoint moves into the decision register as soon as that is free, and leaves it
+  once the candidate stage's centre row is past its band (or past the last row that can hold
+  a candidate): a survivor into the three-entry head queue when it has room, a keypoint its
+  cell rule throws away discarded. The queues are ``amaranth.lib.fifo.SyncFIFOBuffered``: a beat written
   at cycle n can be read from cycle n + 2.
 * The head keypoint (x, y) starts at the start stage ``start_stage``, in the en-cycle of the
   beat (x - 15, y + 21 + start_rows): the first free engine (lowest index) takes it and
@@ -371,10 +371,9 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
             if push is not None:
                 push = (push[0], cf, push[1], push[2])
         c_row = cy - co
-        q_head = queue.reg
-        decided = q_head is not None and (c_row > q_head[2] or c_row >= last_row)
-        leave = decision is not None and (not decision[3] or head_q.w_rdy)
-        take = decided and (decision is None or leave)
+        decided = decision is not None and (c_row > decision[2] or c_row >= last_row)
+        leave = decided and (not decision[3] or head_q.w_rdy)
+        take = queue.reg is not None and (decision is None or leave)
         queue_peak = max(queue_peak, queue.level + (decision is not None) + head_q.level)
         # Records.
         read = out.reg is not None and ready(cycle)
@@ -398,7 +397,7 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
             results.popleft()
         if en:
             pos.appendleft(beat)
-        into_head = decision is not None and decision[3]
+        into_head = decided and decision[3]
         got = queue.step(push is not None, push, take)
         head_q.step(into_head, decision, start or drop)
         if take:
