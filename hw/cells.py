@@ -18,9 +18,10 @@ throws away and no record waits for a decision.
 * **Head** (``k_*``): the oldest survivor, for the start stage, which pops it (``k_pop``)
   when it starts or is dropped.
 
-The queue is a block RAM FIFO, the decision register and a three-entry FIFO in flip-flops
-(three, since Amaranth gives two entries a zero-width address, which lint rejects), so that
-the start test reads flip-flops; together they hold ``keypoint_queue_depth`` keypoints.
+The queue is a block RAM queue read through the RAM's output register (``hw/queue.py``), the
+decision register and a three-entry FIFO in flip-flops (three, since Amaranth gives two
+entries a zero-width address, which lint rejects), so that the decision and the start test
+read flip-flops; together they hold ``keypoint_queue_depth`` keypoints.
 """
 
 from amaranth.hdl import Array, Cat, Const, Module, Mux, Signal, signed
@@ -30,6 +31,8 @@ from amaranth.lib.wiring import In, Out
 from amaranth.utils import ceil_log2
 
 from orbacc.model.config import OrbConfig
+
+from .queue import BlockQueue
 
 __all__ = ["Cells"]
 
@@ -184,7 +187,7 @@ class Cells(wiring.Component):
         fields = [c.x_bits, c.y_bits, c.score_bits, 1]
         width = sum(fields)
         assert c.keypoint_queue_depth >= 6
-        m.submodules.queue = kq = SyncFIFOBuffered(width=width, depth=c.keypoint_queue_depth - 4)
+        m.submodules.queue = kq = BlockQueue(width, c.keypoint_queue_depth - 4)
         m.submodules.head = kh = SyncFIFOBuffered(width=width, depth=3)
         m.d.comb += [kq.w_en.eq(self.k_valid),
                      kq.w_data.eq(Cat(self.c_x, self.c_y, self.c_score, self.c_strong))]

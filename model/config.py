@@ -274,12 +274,14 @@ class OrbConfig:
 
         The smaller of two bounds that can not be exceeded: strict 3x3 NMS allows one
         keypoint per 2x2 block (``ceil(rows / 2) * ceil(width / 2)`` in ``rows`` rows), and
-        the bands that those rows span hold at most ``band_depth`` kept candidates each.
+        the bands that those rows span hold at most ``band_depth`` kept candidates each; and
+        16 at least, the smallest queue the hardware builds.
         """
         rows = 18 + self.start_rows
         nms_bound = -(-rows // 2) * -(-self.width // 2)
         band_bound = (-(-(rows - 1) // self.band_rows) + 1) * self.band_depth
-        return min(nms_bound, band_bound)
+        # 16 at least: the block RAM queue, its read stages and the registers after it.
+        return max(16, min(nms_bound, band_bound))
 
     @property
     def output_queue_depth(self):

@@ -27,8 +27,9 @@ The control it reproduces (``hw/video.py``, ``hw/cells.py``, ``hw/records.py``, 
   oldest keypoint moves into the decision register as soon as that is free, and leaves it
   once the candidate stage's centre row is past its band (or past the last row that can hold
   a candidate): a survivor into the three-entry head queue when it has room, a keypoint its
-  cell rule throws away discarded. The queues are ``amaranth.lib.fifo.SyncFIFOBuffered``: a beat written
-  at cycle n can be read from cycle n + 2.
+  cell rule throws away discarded. The keypoint queue is ``hw/queue.py``'s block RAM queue (a
+  word written at cycle n can be read from cycle n + 5), the others
+  ``amaranth.lib.fifo.SyncFIFOBuffered`` (from cycle n + 2).
 * The head keypoint (x, y) starts at the start stage ``start_stage``, in the en-cycle of the
   beat (x - 15, y + 21 + start_rows): the first free engine (lowest index) takes it and
   copies one column per en-cycle; 36 en-cycles later its patch is complete, and counted in
@@ -222,6 +223,39 @@ class _Fifo:
         return read
 
 
+class _BlockQueue:
+    """``hw/queue.py``'s ``BlockQueue``: the RAM, two read stages and a small ``_Fifo``."""
+
+    BUFFER, READ_STAGES = timing.QUEUE_BUFFER, timing.QUEUE_READ_STAGES
+
+    def __init__(self, depth):
+        self.size = depth - self.READ_STAGES - self.BUFFER
+        self.storage = collections.deque()
+        self.latched = self.loaded = None
+        self.buf = _Fifo(self.BUFFER)
+
+    @property
+    def reg(self):
+        return self.buf.reg
+
+    @property
+    def level(self):
+        return (len(self.storage) + (self.latched is not None) + (self.loaded is not None)
+                + self.buf.level)
+
+    def step(self, w_en, data, r_en):
+        """One clock edge; return the value read (or None)."""
+        write = w_en and len(self.storage) != self.size
+        inflight = (self.latched is not None) + (self.loaded is not None)
+        issue = bool(self.storage) and self.buf.level + inflight < self.BUFFER
+        read = self.buf.step(self.loaded is not None, self.loaded, r_en)
+        self.loaded = self.latched
+        self.latched = self.storage.popleft() if issue else None
+        if write:
+            self.storage.append(data)
+        return read
+
+
 def _keypoints(image, config):
     """The kept candidates of a frame in raster order, as ``(y, x, survive, described)`` arrays
     (``described``: a survivor that an engine takes), and the most kept in one band."""
@@ -322,7 +356,7 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
     state, x, y, count, held, held_tlast = "Wait", 0, 0, 0, False, False
     depth_pos = max(S, C) + 1
     pos = collections.deque([(0, 0, -1)] * depth_pos, maxlen=depth_pos)   # (x, y, frame)
-    queue, head_q = _Fifo(config.keypoint_queue_depth - 4), _Fifo(3)
+    queue, head_q = _BlockQueue(config.keypoint_queue_depth - 4), _Fifo(3)
     decision = None                                  # (start, frame, band_last, survive)
     queue_peak = 0
     # Engines: columns still to copy (0: not copying), cycle from which free, and results.

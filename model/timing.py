@@ -19,7 +19,7 @@ from . import moments as _moments
 
 __all__ = ["INPUT", "LINE_BUFFER", "WINDOW", "FAST", "NMS", "GAUSSIAN", "MOMENTS", "BRIEF", "cordic",
            "DESCRIPTION_OFFSET", "START_OFFSET", "ENGINE_COLUMNS", "ENGINE_RESULT", "ENGINE_FREE",
-           "DECISION_MARGIN", "describe_delay", "timing"]
+           "DECISION_MARGIN", "QUEUE_BUFFER", "QUEUE_READ_STAGES", "describe_delay", "timing"]
 
 #: Input register: clock cycles from the cycle in which the input accepts a beat (and decides
 #: that the pipeline advances) to the cycle in which the pipeline takes it (``hw/top.py``).
@@ -61,6 +61,11 @@ DESCRIPTION_OFFSET = _brief.REACH + 3
 #: and writes the survivor into the head queue, which the engines' stall reads a cycle before
 #: the start (four clock cycles, at least as many as en-cycles), with room to spare.
 DECISION_MARGIN = 8
+#: The keypoint queue in block RAM (``hw/queue.py``): clock cycles from a read of the RAM to
+#: the word in the small queue of flip-flops after it (the RAM's latch, its output register),
+#: and the words that small queue holds.
+QUEUE_READ_STAGES = 2
+QUEUE_BUFFER = 5
 
 
 def _stages(config):
