@@ -23,7 +23,7 @@ of one row copy patches at the same time: a drop needs more than ``engines`` sur
 within 37 columns of one row. Strict 3 x 3 NMS allows at most 19 there (two columns apart),
 so with ``engines >= 19`` nothing is ever dropped: the configuration to compare with OpenCV,
 which knows no engines, on dense frames. With the default 8 engines, bundled photographs at 640 x 480 drop none, except
-scikit-image's ``page`` (2 of 3,713 kept keypoints; ``docs/architecture.md``).
+scikit-image's ``page`` (2 of 3,307 survivors; ``docs/architecture.md``).
 """
 
 import collections
