@@ -19,14 +19,13 @@ throws away and no record waits for a decision.
   when it starts or is dropped.
 
 The queue is a block RAM queue read through the RAM's output register (``hw/queue.py``), the
-decision register and a three-entry FIFO in flip-flops (three, since Amaranth gives two
-entries a zero-width address, which lint rejects), so that the decision and the start test
-read flip-flops; together they hold ``keypoint_queue_depth`` keypoints.
+decision register and a three-entry queue of registers whose first two entries the start
+stage reads, so that the decision and the start test read flip-flops; together they hold
+``keypoint_queue_depth`` keypoints.
 """
 
 from amaranth.hdl import Array, Cat, Const, Module, Mux, Signal, signed
 from amaranth.lib import wiring
-from amaranth.lib.fifo import SyncFIFOBuffered
 from amaranth.lib.wiring import In, Out
 from amaranth.utils import ceil_log2
 
@@ -35,6 +34,42 @@ from orbacc.model.config import OrbConfig
 from .queue import BlockQueue
 
 __all__ = ["Cells"]
+
+
+class _HeadQueue(wiring.Component):
+    """Three words in registers, oldest first: ``r_data`` the oldest, ``n_data`` the next.
+
+    A word written in cycle n can be read from cycle n + 1; ``w_rdy`` is low while three are
+    held, whether or not one is taken in the same cycle.
+    """
+
+    def __init__(self, width):
+        self._width = width
+        super().__init__({
+            "w_data": In(width), "w_en": In(1), "w_rdy": Out(1),
+            "r_data": Out(width), "r_rdy": Out(1), "r_en": In(1),
+            "n_data": Out(width), "n_rdy": Out(1), "level": Out(range(4)),
+        })
+
+    def elaborate(self, platform):
+        m = Module()
+        words = [Signal(self._width, name=f"word{k}", reset_less=True) for k in range(3)]
+        held = [Signal(name=f"held{k}") for k in range(3)]
+        pop = self.r_en & held[0]
+        write = self.w_en & self.w_rdy
+        m.d.comb += [self.w_rdy.eq(~held[2]), self.r_data.eq(words[0]), self.r_rdy.eq(held[0]),
+                     self.n_data.eq(words[1]), self.n_rdy.eq(held[1]),
+                     self.level.eq(held[0] + held[1] + held[2])]
+        # After a pop the words move up a place; a written word takes the first free place.
+        for k in range(3):
+            stay = Mux(pop, held[k + 1] if k < 2 else 0, held[k])
+            keep = Mux(pop, words[k + 1] if k < 2 else words[k], words[k])
+            free_before = ~stay & (Const(1) if k == 0 else Mux(pop, held[k], held[k - 1]))
+            with m.If(write & free_before):
+                m.d.sync += [words[k].eq(self.w_data), held[k].eq(1)]
+            with m.Else():
+                m.d.sync += [words[k].eq(keep), held[k].eq(stay)]
+        return m
 
 
 class Cells(wiring.Component):
@@ -58,6 +93,8 @@ class Cells(wiring.Component):
         The candidate is kept (comb, valid with ``en``).
     k_rdy, k_x, k_y, k_score, k_strong : Out
         The oldest surviving keypoint not yet started.
+    n_rdy, n_x, n_y : Out
+        The one after it (the top computes its stall a cycle ahead, across a pop).
     k_pop : In(1)
         It started or was dropped.
     candidates, overflow : Out(32)
@@ -92,6 +129,9 @@ class Cells(wiring.Component):
             "k_score":     Out(c.score_bits),
             "k_strong":    Out(1),
             "k_pop":       In(1),
+            "n_rdy":       Out(1),
+            "n_x":         Out(c.x_bits),
+            "n_y":         Out(c.y_bits),
             "candidates":  Out(32),
             "overflow":    Out(32),
             "peak_queue":  Out(range(c.keypoint_queue_depth + 1)),
@@ -188,7 +228,8 @@ class Cells(wiring.Component):
         width = sum(fields)
         assert c.keypoint_queue_depth >= 6
         m.submodules.queue = kq = BlockQueue(width, c.keypoint_queue_depth - 4)
-        m.submodules.head = kh = SyncFIFOBuffered(width=width, depth=3)
+        kh = _HeadQueue(width)
+        m.submodules.head = kh
         m.d.comb += [kq.w_en.eq(self.k_valid),
                      kq.w_data.eq(Cat(self.c_x, self.c_y, self.c_score, self.c_strong))]
 
@@ -227,8 +268,10 @@ class Cells(wiring.Component):
             m.d.sync += d_valid.eq(0)
 
         h_x, h_y, h_score, h_strong = unpack(kh.r_data)
+        n_x, n_y, _, _ = unpack(kh.n_data)
         m.d.comb += [self.k_rdy.eq(kh.r_rdy), self.k_x.eq(h_x), self.k_y.eq(h_y),
                      self.k_score.eq(h_score), self.k_strong.eq(h_strong),
+                     self.n_rdy.eq(kh.n_rdy), self.n_x.eq(n_x), self.n_y.eq(n_y),
                      kh.r_en.eq(self.k_pop)]
 
         level = Signal.like(self.peak_queue, name="queue_level")

@@ -235,6 +235,10 @@ class BriefEngine(wiring.Component):
         The next column taken (``col_valid``) is the patch's last: ``capturing`` then falls.
         From registers only, so that the pool can compute what ``capturing`` becomes both
         when ``col_valid`` is 1 and when it is 0 before it knows which.
+    busy_next2, last_two : Out(1)
+        The same a cycle further ahead: what ``busy`` will be in two cycles unless a start is
+        taken in this or the next one, and whether the patch's last column is the one after
+        the next column taken (the pool computes its stall for the cycle after next).
     o_valid : Out(1)
         One-cycle pulse: ``descriptor`` and ``o_bin`` hold a keypoint's result in this cycle.
     descriptor : Out(unsigned(256))
@@ -291,6 +295,8 @@ class BriefEngine(wiring.Component):
             "capturing":  Out(1),
             "busy_next":  Out(1),
             "last_column": Out(1),
+            "busy_next2": Out(1),
+            "last_two":   Out(1),
             "o_valid":    Out(1),
             "descriptor": Out(unsigned(PAIRS)),
             "o_bin":      Out(unsigned(config.bin_bits)),
@@ -576,5 +582,9 @@ class BriefEngine(wiring.Component):
         m.d.comb += [
             self.busy_next.eq(self.busy & ~(active & (step == self._FREE_STEP - 1))),
             self.last_column.eq(capturing & (left == 1)),
+            # step advances in every active cycle, and the evaluation is active past it.
+            self.busy_next2.eq(self.busy & ~(active & ((step == self._FREE_STEP - 1)
+                                                       | (step == self._FREE_STEP - 2)))),
+            self.last_two.eq(capturing & (left == 2)),
         ]
         return m

@@ -46,6 +46,9 @@ class Records(wiring.Component):
         The frame's counts, read with ``frame_done``.
     room : Out(1)
         A start or a frame end may happen in the next cycle.
+    room_next, room_next_event : Out(1)
+        What ``room`` will be in the next cycle without and with a start or frame end in this
+        one (the top computes its stall a cycle ahead and picks one).
     m_axis : Out(axis_signature(BEAT_BITS))
         Records, then the footer with ``tlast``.
     peak_output : Out
@@ -73,6 +76,8 @@ class Records(wiring.Component):
             "overflow":     In(32),
             "errors":       In(16),
             "room":         Out(1),
+            "room_next":    Out(1),
+            "room_next_event": Out(1),
             "m_axis":       Out(axis_signature(records.BEAT_BITS)),
             "peak_output":  Out(range(self._depth + 1)),
         })
@@ -94,7 +99,9 @@ class Records(wiring.Component):
         m.d.comb += read.eq(out.r_rdy & self.m_axis.tready)
         m.d.sync += [read_d.eq(read),
                      used.eq(used + (self.s_valid | self.frame_done) - read_d)]
-        m.d.comb += self.room.eq(used <= depth - 2)
+        m.d.comb += [self.room.eq(used <= depth - 2),
+                     self.room_next.eq(used <= depth - 2 + read_d),
+                     self.room_next_event.eq(used + 1 <= depth - 2 + read_d)]
 
         # -- records -------------------------------------------------------------------------------
         outstanding = Signal(range(depth + 1), name="outstanding")

@@ -136,7 +136,7 @@ class OrbTop(wiring.Component):
         # A frame ends only with a reserved beat for its footer (``Records``).
         m.d.comb += [video.threshold_high.eq(self.threshold_high),
                      video.threshold_low.eq(self.threshold_low),
-                     video.stall.eq(engine_stall | (video.ending & ~out.room))]
+                     video.stall.eq(engine_stall)]
 
         # -- the input beat, registered -----------------------------------------------------------
         # The input decides in this cycle what the pipeline does in the next: its enable and
@@ -187,20 +187,25 @@ class OrbTop(wiring.Component):
             m.d.comb += [cx.eq(pos_x[stage] - ox), cy.eq(pos_y[stage] - oy)]
             return cx, cy
 
-        def centres(stage, ox, oy, name, prename):
-            """The centres of pos[stage] and pos[stage - 1] as registers (for pos = 0 at reset).
+        def centres(stage, ox, oy, names):
+            """The centres of pos[stage], pos[stage - 1], ... as registers (for pos = 0 at
+            reset), one per name: (x, y) pairs.
 
-            The one behind loads the centre of pos[stage - 2] when the positions move and this
-            one takes it, so one subtraction serves both and none lies between them and the
-            logic that reads them (the admission test, the engines' stall).
+            The last one loads the centre of the position behind it when the positions move,
+            and each one before takes the one behind it, so one subtraction serves them all and
+            none lies between them and the logic that reads them (the admission test, the
+            engines' stall).
             """
-            assert stage >= 3
-            cur = [Signal(signed(cw), name=f"{name}_{a}", init=-o) for a, o in (("x", ox), ("y", oy))]
-            pre = [Signal(signed(cw), name=f"{prename}_{a}", init=-o) for a, o in (("x", ox), ("y", oy))]
+            k = len(names)
+            assert stage >= k + 1
+            regs = [[Signal(signed(cw), name=f"{n}_{a}", init=-o) for a, o in (("x", ox), ("y", oy))]
+                    for n in names]
             with m.If(en_pos):
-                m.d.sync += [pre[0].eq(pos_x[stage - 2] - ox), pre[1].eq(pos_y[stage - 2] - oy),
-                             cur[0].eq(pre[0]), cur[1].eq(pre[1])]
-            return (*cur, *pre)
+                m.d.sync += [regs[-1][0].eq(pos_x[stage - k] - ox),
+                             regs[-1][1].eq(pos_y[stage - k] - oy)]
+                for j in range(k - 1):
+                    m.d.sync += [regs[j][0].eq(regs[j + 1][0]), regs[j][1].eq(regs[j + 1][1])]
+            return regs
 
         def delay(sig, n, name, en):
             for k in range(n):
@@ -266,7 +271,7 @@ class OrbTop(wiring.Component):
         # The candidate's centre and that of the beat behind it (the cell filter looks its cell
         # flag up a beat ahead).
         co = t["candidate_offset"]
-        kx, ky, px1, py1 = centres(t["candidate_stage"], co, co, "candidate", "precandidate")
+        (kx, ky), (px1, py1) = centres(t["candidate_stage"], co, co, ["candidate", "precandidate"])
         b = cfg.border
         inside = Signal(name="inside_border")
         m.d.comb += inside.eq((kx >= b) & (kx < w - b) & (ky >= b) & (ky < h - b))
@@ -293,7 +298,9 @@ class OrbTop(wiring.Component):
         # no two neighbours), nor can a keypoint reach an empty head as its start beat passes
         # (its band is decided DECISION_MARGIN en-cycles before, orbacc.model.timing).
         S = t["start_stage"]
-        sx, sy, px, py = centres(S, -START_OFFSET, desc_rows, "start_centre", "prestart_centre")
+        (sx, sy), (px, py), (qx, qy) = centres(S, -START_OFFSET, desc_rows,
+                                               ["start_centre", "prestart_centre",
+                                                "preprestart_centre"])
         match = Signal(name="start_match")
         at_start = Signal(name="head_at_start")
         before_start = Signal(name="head_before_start")
@@ -327,21 +334,50 @@ class OrbTop(wiring.Component):
         m.d.comb += [start.eq(en & match & free.any()),
                      drop.eq(en & match & ~free.any() & copying),
                      cells.k_pop.eq(start | drop)]
-        # The same condition in the next cycle: no engine then taken in this one (see above).
-        # It is built for both values of ``en`` from registers, and ``en`` selects: no path
-        # from the enable register through this logic and the input's handshake back to it.
-        all_busy = Signal(name="engines_busy_next")
-        stall_adv = Signal(name="engine_stall_adv")
-        stall_hold = Signal(name="engine_stall_hold")
+        # The input's stall, a register: in this cycle, the pipeline's condition for the cycle
+        # after next, which the input then obeys in the next cycle (a keypoint at the start
+        # stage that can neither start nor be dropped, or a frame end without a reserved beat
+        # for its footer). It is computed from this cycle's registers and decisions: whether
+        # the pipeline advances now (``en``) and next (``video.en``), the pop now (after which
+        # the keypoint behind the head is the head), the engines taken now, and what each
+        # engine, the output and the input become. A keypoint written into the head queue now
+        # can not be at the start stage within two cycles (its band was decided
+        # DECISION_MARGIN en-cycles before its start), so only the two oldest are compared.
+        # So the stall reaches the input from a flip-flop, not through this logic.
+        en_next = video.en
+        pop = start | drop
+        take = [start & free[i] & (~free[:i].any() if i else 1) for i in range(cfg.engines)]
+        # The beats at the start stage and the one behind it in the next cycle.
+        nsx, nsy = Mux(en, px, sx), Mux(en, py, sy)
+        npx, npy = Mux(en, qx, px), Mux(en, qy, py)
+        h_rdy = Mux(pop, cells.n_rdy, cells.k_rdy)
+        h_x, h_y = Mux(pop, cells.n_x, head_x), Mux(pop, cells.n_y, head_y)
+        n_at = Signal(name="head_at_start_next")
+        n_before = Signal(name="head_before_start_next")
+        m.d.comb += [n_at.eq(h_rdy & (nsx == h_x) & (nsy == h_y)),
+                     n_before.eq(h_rdy & (npx == h_x) & (npy == h_y))]
+        busy_n = Signal(name="engines_busy_next2")
+        copying_n = Signal(name="engines_copying_next")
+        copying_nn = Signal(name="engines_copying_next2")
+        room_n = Signal(name="room_next")
         m.d.comb += [
-            all_busy.eq(Cat(eng.busy_next for eng in engines).all()),
-            stall_adv.eq(cells.k_rdy & before_start
-                         & Mux(all_busy,
-                               ~Cat(eng.capturing & ~eng.last_column for eng in engines).all(),
-                               ~out.room)),
-            stall_hold.eq(cells.k_rdy & at_start & Mux(all_busy, ~copying, ~out.room)),
-            engine_stall.eq(Mux(en, stall_adv, stall_hold)),
+            busy_n.eq(Cat(eng.busy_next2 | tk for eng, tk in zip(engines, take)).all()),
+            copying_n.eq(Cat(tk | (eng.capturing & ~(en & eng.last_column))
+                             for eng, tk in zip(engines, take)).all()),
+            copying_nn.eq(Cat(tk | (eng.capturing & ~eng.last_column & ~(en & eng.last_two))
+                              for eng, tk in zip(engines, take)).all()),
+            room_n.eq(Mux(start | frame_done, out.room_next_event, out.room_next)),
         ]
+        stall_next = Signal(name="stall_next")
+        stall = Signal(name="stall")
+        m.d.comb += [
+            stall_next.eq(Mux(en_next,
+                              n_before & Mux(busy_n, ~copying_nn, ~room_n),
+                              n_at & Mux(busy_n, ~copying_n, ~room_n))
+                          | (video.ending_next & ~room_n)),
+            engine_stall.eq(stall),
+        ]
+        m.d.sync += stall.eq(stall_next)
 
         # -- orientation: tagged when the moments' disc is centred on the started keypoint -------
         en_orient = enable("orientation")

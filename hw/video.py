@@ -72,6 +72,8 @@ class VideoIn(wiring.Component):
         One cycle after the flush of a frame.
     ending : Out(1)
         The flush is over and ``frame_done`` waits for ``stall`` to fall.
+    ending_next : Out(1)
+        What ``ending`` will be in the next cycle (the stall is computed a cycle ahead).
     errors : Out(16)
         Error flags of the current frame (``orbacc.model.records.ERRORS``), cleared by
         ``frame_done``'s next cycle.
@@ -103,6 +105,7 @@ class VideoIn(wiring.Component):
             "sof":            Out(1),
             "frame_done":     Out(1),
             "ending":         Out(1),
+            "ending_next":    Out(1),
             "errors":         Out(16),
             "t_high":         Out(8, init=config.threshold_high),
             "t_low":          Out(8, init=config.effective_low),
@@ -242,10 +245,11 @@ class VideoIn(wiring.Component):
                     advance()
                     m.d.sync += [count.eq(count + 1), flush_last.eq(count == self._flush - 2)]
                     with m.If(flush_last):
+                        m.d.comb += self.ending_next.eq(1)
                         m.next = "Done"
             with m.State("Done"):
                 # Waits while the band buffer can take no frame-end event.
-                m.d.comb += self.ending.eq(1)
+                m.d.comb += [self.ending.eq(1), self.ending_next.eq(self.stall)]
                 with m.If(~self.stall):
                     m.d.comb += self.frame_done.eq(1)
                     set_x(0)

@@ -28,8 +28,8 @@ The control it reproduces (``hw/video.py``, ``hw/cells.py``, ``hw/records.py``, 
   once the candidate stage's centre row is past its band (or past the last row that can hold
   a candidate): a survivor into the three-entry head queue when it has room, a keypoint its
   cell rule throws away discarded. The keypoint queue is ``hw/queue.py``'s block RAM queue (a
-  word written at cycle n can be read from cycle n + 5), the others
-  ``amaranth.lib.fifo.SyncFIFOBuffered`` (from cycle n + 2).
+  word written at cycle n can be read from cycle n + 5), the head queue registers (from
+  n + 1), the output queue ``amaranth.lib.fifo.SyncFIFOBuffered`` (from n + 2).
 * The head keypoint (x, y) starts at the start stage ``start_stage``, in the en-cycle of the
   beat (x - 15, y + 21 + start_rows): the first free engine (lowest index) takes it and
   copies one column per en-cycle; 36 en-cycles later its patch is complete, and counted in
@@ -256,6 +256,32 @@ class _BlockQueue:
         return read
 
 
+class _HeadQueue:
+    """``hw/cells.py``'s head queue: three words in registers, readable the cycle after."""
+
+    def __init__(self):
+        self.items = []
+
+    @property
+    def reg(self):
+        return self.items[0] if self.items else None
+
+    @property
+    def w_rdy(self):
+        return len(self.items) < 3
+
+    @property
+    def level(self):
+        return len(self.items)
+
+    def step(self, w_en, data, r_en):
+        write = w_en and self.w_rdy
+        read = self.items.pop(0) if r_en and self.items else None
+        if write:
+            self.items.append(data)
+        return read
+
+
 def _keypoints(image, config):
     """The kept candidates of a frame in raster order, as ``(y, x, survive, described)`` arrays
     (``described``: a survivor that an engine takes), and the most kept in one band."""
@@ -356,7 +382,7 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
     state, x, y, count, held, held_tlast = "Wait", 0, 0, 0, False, False
     depth_pos = max(S, C) + 1
     pos = collections.deque([(0, 0, -1)] * depth_pos, maxlen=depth_pos)   # (x, y, frame)
-    queue, head_q = _BlockQueue(config.keypoint_queue_depth - 4), _Fifo(3)
+    queue, head_q = _BlockQueue(config.keypoint_queue_depth - 4), _HeadQueue()
     decision = None                                  # (start, frame, band_last, survive)
     queue_peak = 0
     # Engines: columns still to copy (0: not copying), cycle from which free, and results.
