@@ -1,53 +1,54 @@
-"""Formal properties of ``hw/cells.py`` (``Cells``): output stream, band buffer, banks, FIFOs.
+"""Formal properties of ``hw/cells.py`` (``Cells``): admission, decision, keypoint queue.
 
-Wrappers around one ``Cells`` for :data:`CONFIG` (64 x 64, cells of 16, four bands per frame,
-``band_capacity = 3`` so that a band fills within a few cycles):
+:class:`CellsQueue` wraps one ``Cells`` for :data:`CONFIG` (64 x 64, cells of 16, four bands
+of 16 rows, ``band_capacity = 3`` so that a band fills within a few cycles; candidates lie in
+rows 21 .. 42, bands 1 and 2, so a frame keeps at most 6) and keeps a model of the cell rule
+built from the ports alone (``spec_*``): the cell flags of every band of the frame (set by its
+strong candidates), the admission test, and the list of the frame's kept candidates in the
+order they came. Under the top's contract (below) it proves:
 
-* :class:`CellsAxis` -- **no assumption at all**: every input of ``Cells`` (candidates,
-  records, ``n_row_next``, ``en``, ``frame_done``, ``errors``, ``m_axis.tready``) and the reset are
-  free at every cycle. Properties: the AXI4-Stream source rules of ``m_axis`` (``tvalid`` is
-  not withdrawn and ``tdata``/``tlast`` stay put while ``tready`` is low; ``tuser`` is 0), and
-  the output FIFO is never written when full. Because the inputs are free, the same holds in
-  ``OrbTop`` (whose ``m_axis`` is this port) whatever the rest of the pipeline does.
-* :class:`CellsBuffers` -- under the contract of the top (assumptions, below): the candidate
-  side keeps at most ``band_depth`` candidates per band and counts every admitted candidate
-  it does not keep as overflow; every dropped keypoint is counted, and at ``frame_done`` (and
-  in the event of the frame's last band, which the footer reads) admitted = started + dropped
-  + overflow. Every record is written, into the bank of **its own band** (the band its
-  keypoint started in) at its place in the band, below ``band_depth``, never into the bank
-  being emitted; at most one band is closing, and none at ``frame_done``; a band is queued
-  only with all the records of its started keypoints; emission never reads past a band's end;
-  the event FIFO is never written when full (it never holds more than 2 events; ``bounded``:
-  never more than 1 waiting).
-* :class:`FifoContract` -- the event FIFO alone: it behaves as a FIFO (what the k-induction
-  of :class:`CellsBuffers` assumes of it).
+* **admission**: a candidate is kept exactly when the model keeps it (admitted, that is strong
+  or in a cell without an earlier strong candidate of its band, and its band holds fewer than
+  ``band_depth``), so at most ``band_depth`` per band; every candidate is counted, and
+  admitted = kept + overflow in every frame;
+* **head** (the ports ``k_*``): whenever ``k_rdy``, the head is the first kept candidate after
+  the last one popped that survives (strong, or its cell has no strong candidate in its band)
+  and its band is decided (the candidate stage, ``c_row``, is past its last row or past the
+  rows that can hold candidates). So the survivors reach the head in the order they came,
+  each once and only once its band is decided, and no other kept candidate does; and the next
+  survivor reaches the head within :data:`WAIT` cycles of its band's decision (5, which is
+  reached: two non-survivors ahead of it);
+* **decision**: the cell flag read at the decision is the model's, final; the keypoint queue is
+  never written when full (its FIFO never holds more than ``band_depth`` keypoints: a band's
+  keypoints wait in it until the band is decided, then move on into the decision register
+  and the head; with the pops free, this rests on a frame keeping at most 6, 4 of which fit
+  there); at ``frame_done`` the filter holds no keypoint.
 
-Contract assumed by :class:`CellsBuffers` (what ``OrbTop`` provides):
+Contract assumed (what ``OrbTop`` provides):
 
-* ``stall`` → no ``en`` and no ``frame_done`` in the next cycle (``VideoIn`` gates both, proved
-  in ``tb/formal/video.py``, and the top registers them), ``frame_done`` → no ``en`` (also
-  proved there), and ``frame_done`` → ``ending`` in the cycle before (``VideoIn`` raises
-  ``ending`` in the state that sends ``frame_done``);
-* candidates arrive in raster order within a frame (``c_y`` does not decrease until
-  ``frame_done``), as NMS produces them; the bands of the valid ``n_row`` of ``en`` cycles do
-  not decrease within a frame;
-* ``s_valid`` and ``d_valid`` come only with ``en``, never together, and only for a kept
-  candidate of the open band (the band of the last valid ``n_row`` of an earlier ``en``
-  cycle) that has not started or been dropped yet, and not in the ``en`` cycle whose
-  ``n_row`` opens the next band (that beat ends a row, where no keypoint starts: keypoints
-  lie inside the border, and a start is 15 columns right of the beat at the start stage).
-  Every kept candidate of a frame has started or been dropped by its ``frame_done``;
-* a record (``w_valid``, any cycle) comes only while a started keypoint has no record yet,
-  and records come in start order (so a record belongs to the oldest band with records to
-  come, the frame before's last band first); at most ``2 * engines + 1`` are outstanding.
+* ``frame_done`` comes without ``en`` (``VideoIn``, proved in ``tb/formal/video.py``, and the
+  top registers both); ``k_pop`` only while ``k_rdy`` (the top pops the head when it starts
+  or drops it);
+* a candidate (``en & c_valid``) lies inside the border, and its position is the ``p_x, p_y``
+  of the last ``en`` cycle before it, after the last ``frame_done`` (the top's candidate
+  centre and the one behind it are a pair of registers that move with ``en``; the first beats
+  after a frame end are flush positions, no candidates);
+* within a frame ``c_row`` does not decrease, and a candidate's ``c_row`` is its ``c_y`` (in
+  ``OrbTop`` both are the candidate stage's centre row): candidates come in raster order;
+* a frame ends (``frame_done``) only once every survivor of the frame has been popped, and
+  after :data:`QUIET` cycles without a pop and with ``c_row`` past the rows that hold
+  candidates. In ``OrbTop`` the last start of a frame comes at least the flush (23 en-cycles
+  here) before its end, and the candidate stage leaves row ``height - border`` some 20 rows
+  before that; the quiet cycles let the decision discard the frame's last non-survivors.
 
-That at most one band is closing is *proved*, not assumed: the band after the open one would
-open the bank of the closing band, which is busy until that band is emitted.
-
-Internal signals are read by name through :class:`flow.Probe` (no change to the design).
+Internal signals are read by name through :class:`flow.Probe` (no change to the design). The
+induction assumes that the two FIFOs of ``Cells`` (``SyncFIFOBuffered``) return their entries
+in the order they were written (a model queue of each, kept from the FIFO's ports, stands for
+its memory, which no property can name); :class:`FifoContract` checks that on each FIFO alone
+(BMC). Their counters (levels, read register) are proved, not assumed.
 """
 
-from amaranth.hdl import Elaboratable, Fragment, Module, Mux, Signal
+from amaranth.hdl import Array, Cat, Const, Elaboratable, Fragment, Module, Mux, Signal
 from amaranth.lib.fifo import SyncFIFOBuffered
 from amaranth.utils import ceil_log2
 
@@ -56,17 +57,65 @@ from orbacc.model import OrbConfig
 
 from .flow import Probe, Properties, elaborate
 
-__all__ = ["CONFIG", "CellsAxis", "CellsBuffers", "FifoContract"]
+__all__ = ["CONFIG", "QUIET", "WAIT", "CellsQueue", "FifoContract", "fifo_invariants"]
 
-#: Small configuration: 4 cells by 4 bands per frame, 3 records per band.
-CONFIG = OrbConfig(width=64, height=64, border=21, cell_size=16, angle_bins=4, band_capacity=3)
+#: Small configuration: 4 cells by 4 bands per frame, 3 kept candidates per band, one engine
+#: (an output queue of 6 beats for ``tb/formal/records.py``).
+CONFIG = OrbConfig(width=64, height=64, border=21, cell_size=16, angle_bins=4, band_capacity=3,
+                   engines=1)
+
+#: Cycles without a pop, past the candidate rows, that the contract puts before a frame end.
+QUIET = 8
+
+#: Cycles within which the next survivor reaches the head once its band is decided.
+WAIT = 5
 
 
 def _ports(component):
     return [value for _path, _member, value in component.signature.flatten(component)]
 
 
-class _CellsProof(Elaboratable):
+def fifo_invariants(p, probe, name):
+    """Invariants of the ``SyncFIFOBuffered`` submodule ``name`` (its counters, not its memory):
+    the entries of its memory within its depth, and the read register loaded unless the memory
+    holds at most one entry. Returns the FIFO and its memory's level."""
+    fifo = probe.submodule(name)
+    inner = probe.subprobe(name)["inner_level"]
+    p.asserts((inner <= fifo.depth - 1) & (fifo.level == inner + fifo.r_rdy),
+              f"invariant: {name} holds at most its depth")
+    p.asserts(fifo.r_rdy | (inner <= 1), f"invariant: {name} loads its read register")
+    return fifo, inner
+
+
+def _model_queue(m, fifo, name, extra=()):
+    """A model queue of ``fifo``'s entries, kept from its ports: ``(entries, level)``; each
+    ``(signal, value)`` of ``extra`` is a further field pushed and shifted with the entries."""
+    entries = [Signal(fifo.width, name=f"{name}_{i}") for i in range(fifo.depth)]
+    fields = [[Signal.like(sig, name=f"{sig.name}_{i}") for i in range(fifo.depth)]
+              for sig, _value in extra]
+    level = Signal(range(fifo.depth + 1), name=f"{name}_level")
+    push = fifo.w_en & fifo.w_rdy
+    pop = fifo.r_en & fifo.r_rdy
+    with m.If(pop):
+        for i in range(fifo.depth - 1):
+            m.d.sync += entries[i].eq(entries[i + 1])
+            m.d.sync += [f[i].eq(f[i + 1]) for f in fields]
+    with m.If(push):
+        for i in range(fifo.depth):
+            with m.If(level - pop == i):
+                m.d.sync += entries[i].eq(fifo.w_data)
+                m.d.sync += [f[i].eq(value) for f, (_sig, value) in zip(fields, extra)]
+    m.d.sync += level.eq(level + push - pop)
+    return entries, level, fields
+
+
+class CellsQueue(Elaboratable):
+    """Admission, decision and head of ``Cells`` under the top's contract (k-induction).
+
+    ``false_property`` adds a deliberately false assertion: no kept keypoint is ever discarded
+    at the decision (weak keypoints in a cell with a strong one are).
+    """
+
     def __init__(self, config=CONFIG, false_property=False):
         self.config = config
         self.dut = Cells(config)
@@ -77,406 +126,280 @@ class _CellsProof(Elaboratable):
     def ports(self):
         return _ports(self.dut)
 
-    def _axis_properties(self, m, p, probe, covers=True):
-        """AXI4-Stream source rules on ``m_axis`` and the output FIFO's write side."""
-        axis = self.dut.m_axis
-        out = probe.submodule("out")
-        # Registered copies of the last cycle (reset with the design: no obligation after reset).
-        prev_valid = Signal(name="prev_tvalid")
-        prev_ready = Signal(name="prev_tready")
-        prev_data = Signal.like(axis.tdata, name="prev_tdata")
-        prev_last = Signal(name="prev_tlast")
-        m.d.sync += [prev_valid.eq(axis.tvalid), prev_ready.eq(axis.tready),
-                     prev_data.eq(axis.tdata), prev_last.eq(axis.tlast)]
-        stalled = prev_valid & ~prev_ready
-        p.lemma(~stalled | axis.tvalid, "m_axis: tvalid held while tready is low")
-        p.lemma(~stalled | (axis.tdata == prev_data), "m_axis: tdata stable while stalled")
-        p.lemma(~stalled | (axis.tlast == prev_last), "m_axis: tlast stable while stalled")
-        p.lemma(axis.tuser == 0, "m_axis: tuser is 0")
-        p.lemma(~out.w_en | out.w_rdy, "output FIFO: no write when full")
-        # Invariants that make the above inductive (k-induction), true properties themselves.
-        inflight, fetched, loaded = probe["inflight"], probe["fetched"], probe["loaded"]
-        p.lemma(~inflight | (probe.in_state("emit", "Band") & (out.level <= out.depth - 4)),
-                "emission: a read in flight has room, in state Band")
-        p.lemma(~fetched | (probe.in_state("emit", "Band") & (out.level <= out.depth - 3)),
-                "emission: a fetched record has room, in state Band")
-        p.lemma(~loaded | (probe.in_state("emit", "Band") & (out.level <= out.depth - 2)),
-                "emission: a loaded record has room, in state Band")
-        if covers:
-            p.covers(stalled & axis.tvalid, "m_axis stalled with a beat")
-            p.covers(axis.tvalid & axis.tready & axis.tlast, "footer beat sent")
-            p.covers(~out.w_rdy, "output FIFO full")
-        return out
-
-
-class CellsAxis(_CellsProof):
-    """``m_axis`` of ``Cells`` with every input free (any backpressure, any upstream)."""
-
-    def elaborate(self, platform):
-        m = Module()
-        inner, probe = elaborate(self.dut)
-        m.submodules.cells = inner
-        p = Properties(m)
-        self._axis_properties(m, p, probe)
-        if self.false_property:
-            # Deliberately false: a beat does come out (the flow must find it).
-            p.asserts(~self.dut.m_axis.tvalid, "FALSE: m_axis.tvalid is never high")
-        self.names = p.names
-        return m
-
-
-class CellsBuffers(_CellsProof):
-    """Band buffer, candidate side, banks and FIFOs of ``Cells`` under the top's contract.
-
-    ``bounded=False`` (k-induction): every property, with the invariants that make them
-    inductive, assuming that the event FIFO (``amaranth.lib.fifo.SyncFIFOBuffered``) behaves as
-    a FIFO: its ``level`` counts the events written and not read, and when ``r_rdy`` its head is
-    the oldest of them (a model queue of the events' bank and count, kept from the FIFO's
-    ports, stands for its contents, which no property can name). :class:`FifoContract` checks
-    that contract on the FIFO alone.
-
-    ``bounded=True`` (BMC): the same, without that assumption (the contract is asserted
-    instead, on the FIFO in place); the properties proved by induction that do not involve the
-    event FIFO are assumed as lemmas.
-    """
-
-    def __init__(self, config=CONFIG, false_property=False, bounded=False):
-        super().__init__(config, false_property)
-        self.bounded = bounded
-
     def elaborate(self, platform):
         m = Module()
         c = self.config
         dut = self.dut
         depth = c.band_depth
         rows_log = ceil_log2(c.band_rows)
+        cell_log = ceil_log2(c.cell_size)
+        cells_x = -(-c.width // c.cell_size)
         bands = -(-c.height // c.band_rows)
-        bank_bits = ceil_log2(c.flag_banks)
+        nbanks = c.flag_banks
+        # The model compares each band's flags with its bank: every band of a frame needs a
+        # bank of its own (4 bands, 4 banks here: banks are reused only across frames).
+        assert bands <= nbanks
+        first_row, end_row = c.border, c.height - c.border   # rows that can hold candidates
+        # The frame's kept candidates: at most band_depth in each band that holds candidates.
+        slots = (((end_row - 1) >> rows_log) - (first_row >> rows_log) + 1) * depth
         inner, probe = elaborate(dut)
         m.submodules.cells = inner
-        p = Properties(m, lemmas_assumed=self.bounded)
-        events = probe.submodule("events")
-        self._axis_properties(m, p, probe, covers=False)
+        p = Properties(m)
 
-        def total(values):
-            return sum(v.as_unsigned() for v in values)
+        def band(y):
+            return y >> rows_log
+
+        def cell(x):
+            return x >> cell_log
+
+        def decided(row, y):
+            """The band of row ``y`` is decided once the candidate stage is at ``row``."""
+            return (row > (y | (c.band_rows - 1))) | (row >= end_row)
+
+        cand = dut.en & dut.c_valid
 
         # -- the contract of the top ------------------------------------------------------------
-        # The top registers the input's decisions: a stall holds the next cycle.
-        prev_stall = Signal(name="env_prev_stall")
-        prev_ending = Signal(name="env_prev_ending")
-        m.d.sync += [prev_stall.eq(dut.stall), prev_ending.eq(dut.ending)]
-        p.assumes(~prev_stall | (~dut.en & ~dut.frame_done),
-                  "env: stall holds en and frame_done in the next cycle")
         p.assumes(~dut.frame_done | ~dut.en, "env: no en with frame_done")
-        p.assumes(~dut.frame_done | prev_ending, "env: frame_done only after ending")
+        p.assumes(~dut.k_pop | dut.k_rdy, "env: a pop only of a head keypoint")
+        p.assumes(~cand | ((dut.c_y >= first_row) & (dut.c_y < end_row)
+                           & (dut.c_x >= c.border) & (dut.c_x < c.width - c.border)),
+                  "env: candidates inside the border")
+        # The position of the last en cycle's next beat (``p_x``, ``p_y``), in this frame.
+        lp_valid = Signal(name="env_p_valid")
+        lp_x = Signal.like(dut.p_x, name="env_p_x")
+        lp_y = Signal.like(dut.p_y, name="env_p_y")
+        with m.If(dut.en):
+            m.d.sync += [lp_valid.eq(1), lp_x.eq(dut.p_x), lp_y.eq(dut.p_y)]
+        p.assumes(~cand | (lp_valid & (dut.c_x == lp_x) & (dut.c_y == lp_y)),
+                  "env: a candidate is at the position given a beat ahead")
+        # c_row of the last cycle in this frame.
+        row_valid = Signal(name="env_row_valid")
+        last_row = Signal.like(dut.c_row, name="env_last_row")
+        m.d.sync += [row_valid.eq(1), last_row.eq(dut.c_row)]
+        p.assumes(~row_valid | (dut.c_row >= last_row), "env: c_row does not decrease in a frame")
+        p.assumes(~cand | (dut.c_row == dut.c_y), "env: a candidate is on the row c_row")
+        # Quiet cycles: no pop, the candidate stage past the candidates' rows.
+        quiet = Signal(range(QUIET + 1), name="env_quiet")
+        with m.If(dut.k_pop | (dut.c_row < end_row)):
+            m.d.sync += quiet.eq(0)
+        with m.Elif(quiet != QUIET):
+            m.d.sync += quiet.eq(quiet + 1)
 
-        last_cy = Signal.like(dut.c_y, name="env_last_cy")
-        cand = dut.en & dut.c_valid
-        p.assumes(~cand | (dut.c_y >= last_cy), "env: candidates in raster order")
+        # -- model of the cell rule ----------------------------------------------------------
+        sflags = [Signal(cells_x, name=f"spec_flags_{b}") for b in range(bands)]
+        seen = Signal(bands, name="spec_seen")            # bands with a candidate in the frame
+        any_cand = Signal(name="spec_any")
+        last_cy = Signal.like(dut.c_y, name="spec_last_cy")
+        sflag_of = Array(sflags)
+
+        def flag_at(x, y):
+            return sflag_of[band(y)].bit_select(cell(x), 1)
+
+        admit = Signal(name="spec_admitted")
+        m.d.comb += admit.eq(dut.c_strong | ~flag_at(dut.c_x, dut.c_y))
+
+        # The frame's kept candidates, in the order they came.
+        ex = [Signal.like(dut.c_x, name=f"spec_x_{j}") for j in range(slots)]
+        ey = [Signal.like(dut.c_y, name=f"spec_y_{j}") for j in range(slots)]
+        es = [Signal.like(dut.c_score, name=f"spec_score_{j}") for j in range(slots)]
+        est = [Signal(name=f"spec_strong_{j}") for j in range(slots)]
+        word = Array(Cat(ex[j], ey[j], es[j], est[j]) for j in range(slots))
+        n = Signal(range(slots + 1), name="spec_kept")
+        ptr = Signal(range(slots + 1), name="spec_popped")   # after the last one popped
+        count = [Signal(range(slots + 1), name=f"spec_band_kept_{b}") for b in range(bands)]
+        for b in range(bands):
+            m.d.comb += count[b].eq(sum(((j < n) & (band(ey[j]) == b)).as_unsigned()
+                                        for j in range(slots)))
+        count_of = Array(count)
+        keep = Signal(name="spec_keep")
+        m.d.comb += keep.eq(cand & admit & (count_of[band(dut.c_y)] < depth))
+
+        survive = [Signal(name=f"spec_survives_{j}") for j in range(slots)]
+        for j in range(slots):
+            m.d.comb += survive[j].eq(est[j] | ~flag_at(ex[j], ey[j]))
+        survive_of, y_of = Array(survive), Array(ey)
+        # The first survivor not yet popped.
+        nxt = Signal(range(slots), name="spec_next")
+        has_nxt = Signal(name="spec_has_next")
+        for j in reversed(range(slots)):
+            with m.If((j >= ptr) & (j < n) & survive[j]):
+                m.d.comb += [nxt.eq(j), has_nxt.eq(1)]
+
         with m.If(cand):
-            m.d.sync += last_cy.eq(dut.c_y)
-
-        # Model of the frame in flight, per band: kept candidates, keypoints started and
-        # dropped, records written; and of the last band of the frame before (``late``), whose
-        # records may still come after its frame_done.
-        cnt = range(depth + 1)
-        c_band = Signal(range(bands), name="env_c_band")
-        m.d.comb += c_band.eq(dut.c_y >> rows_log)
-        kept = [Signal(cnt, name=f"env_kept_{b}") for b in range(bands)]
-        started = [Signal(cnt, name=f"env_started_{b}") for b in range(bands)]
-        drops = [Signal(cnt, name=f"env_dropped_{b}") for b in range(bands)]
-        recs = [Signal(cnt, name=f"env_records_{b}") for b in range(bands)]
-        late_left = Signal(cnt, name="env_late_left")
-        late_written = Signal(cnt, name="env_late_written")
-        late_bank = Signal(name="env_late_bank")
-        ebase = Signal(bank_bits, name="env_base")
-
-        def bank_of(b):
-            return (ebase + b)[0]
-
-        n_row = probe["n_row"]
-        n_valid = Signal(name="env_n_valid")
-        n_band = Signal(range(bands), name="env_n_band")
-        m.d.comb += [n_valid.eq((n_row >= 0) & (n_row < c.height)),
-                     n_band.eq(n_row[:c.y_bits] >> rows_log)]
-        cur_valid = Signal(name="env_band_valid")
-        cur_band = Signal(range(bands), name="env_band")
-        prev_valid = Signal(name="env_prev_valid")
-        prev_band = Signal(range(bands), name="env_prev_band")
-        p.assumes(~(dut.en & n_valid & cur_valid) | (n_band >= cur_band),
-                  "env: bands open in order within a frame")
-        with m.If(dut.en & n_valid):
-            m.d.sync += [cur_valid.eq(1), cur_band.eq(n_band)]
-            with m.If(cur_valid & (n_band != cur_band)):
-                m.d.sync += [prev_valid.eq(1), prev_band.eq(cur_band)]
-
-        pending = Signal(cnt, name="env_pending")
-        cur_started = Signal(cnt, name="env_cur_started")
-        cur_recs = Signal(cnt, name="env_cur_records")
-        for b in range(bands):
-            with m.If(cur_band == b):
-                m.d.comb += [pending.eq(kept[b] - started[b] - drops[b]),
-                             cur_started.eq(started[b]), cur_recs.eq(recs[b])]
-        sd = dut.s_valid | dut.d_valid
-        p.assumes(~sd | dut.en, "env: starts and drops only with en")
-        p.assumes(~(dut.s_valid & dut.d_valid), "env: one start or drop at a time")
-        # A keypoint starts in the band opened before this beat (the beat that opens a band is at
-        # the end of a row, where no keypoint starts: their columns are inside the border).
-        p.assumes(~sd | (cur_valid & ~(n_valid & (n_band != cur_band)) & (pending != 0)),
-                  "env: a start or drop only for a pending kept keypoint of the open band")
-        with m.If(dut.frame_done):
+            m.d.sync += [any_cand.eq(1), last_cy.eq(dut.c_y)]
             for b in range(bands):
-                p.assumes(kept[b] == started[b] + drops[b],
-                          "env: every kept keypoint started or dropped by frame_done")
+                with m.If(band(dut.c_y) == b):
+                    m.d.sync += seen[b].eq(1)
+                    with m.If(dut.c_strong):
+                        bit = (Const(1, cells_x) << cell(dut.c_x))[:cells_x]
+                        m.d.sync += sflags[b].eq(sflags[b] | bit)
+        with m.If(dut.k_valid):
+            for j in range(slots):
+                with m.If(n == j):
+                    m.d.sync += [ex[j].eq(dut.c_x), ey[j].eq(dut.c_y), es[j].eq(dut.c_score),
+                                 est[j].eq(dut.c_strong)]
+            m.d.sync += n.eq(n + 1)
+        with m.If(dut.k_pop):
+            m.d.sync += ptr.eq(nxt + 1)
+        n_cand = Signal(8, name="spec_candidates")
+        n_adm = Signal(8, name="spec_admitted_count")
+        m.d.sync += [n_cand.eq(n_cand + cand), n_adm.eq(n_adm + (cand & admit))]
 
-        # Records come in start order: the late band's first, then the frame's bands in order.
-        outstanding = Signal(8, name="env_outstanding")
-        m.d.comb += outstanding.eq(late_left + total(started[b] - recs[b] for b in range(bands)))
-        p.assumes(~dut.w_valid | (outstanding != 0), "env: a record only for a started keypoint")
-        p.assumes(outstanding <= 2 * c.engines + 1, "env: at most 2 engines + 1 outstanding")
-        r_late = Signal(name="env_record_late")
-        r_band = [Signal(name=f"env_record_in_{b}") for b in range(bands)]
-        r_bank = Signal(name="env_record_bank")
-        r_index = Signal(cnt, name="env_record_index")
-        m.d.comb += r_late.eq(dut.w_valid & (late_left != 0))
-        earlier = r_late
-        for b in range(bands):
-            m.d.comb += r_band[b].eq(dut.w_valid & ~earlier & (recs[b] < started[b]))
-            earlier = earlier | r_band[b]
-        m.d.comb += [r_bank.eq(late_bank), r_index.eq(late_written)]
-        for b in range(bands):
-            with m.If(r_band[b]):
-                m.d.comb += [r_bank.eq(bank_of(b)), r_index.eq(recs[b])]
+        p.assumes(~dut.frame_done | (~has_nxt & (quiet == QUIET)),
+                  "env: a frame ends once its survivors are popped, after quiet cycles")
 
-        for b in range(bands):
-            with m.If(dut.k_valid & (c_band == b)):
-                m.d.sync += kept[b].eq(kept[b] + 1)
-            with m.If(dut.s_valid & (cur_band == b)):
-                m.d.sync += started[b].eq(started[b] + 1)
-            with m.If(dut.d_valid & (cur_band == b)):
-                m.d.sync += drops[b].eq(drops[b] + 1)
-            with m.If(r_band[b]):
-                m.d.sync += recs[b].eq(recs[b] + 1)
-        with m.If(r_late):
-            m.d.sync += [late_left.eq(late_left - 1), late_written.eq(late_written + 1)]
+        # -- the design's queue, decision register and head, tied to the model ---------------
+        kq, kq_inner = fifo_invariants(p, probe, "queue")
+        kh, _ = fifo_invariants(p, probe, "head")
+        taken = Signal(range(slots + 1), name="obs_taken")     # list entries taken from kq
+        take = kq.r_en & kq.r_rdy
+        with m.If(take):
+            m.d.sync += taken.eq(taken + 1)
+        d_valid, d_word = probe["decision_valid"], probe["decision_word"]
+        d_index = Signal(range(slots + 1), name="obs_decision_index")
+        m.d.comb += d_index.eq(taken - 1)
+        sq, lq, _ = _model_queue(m, kq, "model_queue")
+        sh, lh, (hi,) = _model_queue(m, kh, "model_head",
+                                     [(Signal(range(slots), name="model_head_index"), d_index)])
+        for fifo, entries, name in ((kq, sq, "queue"), (kh, sh, "head")):
+            p.assumes(~fifo.r_rdy | (fifo.r_data == entries[0]),
+                      f"{name} FIFO contract: its head is the oldest entry")
 
-        # Per-frame counts from the ports (the design's counters restart at frame_done).
-        admitted = probe["admitted"]
-        n_cand = Signal(8, name="obs_candidates")
-        n_kept = Signal(8, name="obs_kept")
-        n_admitted = Signal(8, name="obs_admitted")
-        n_dropped = Signal(8, name="obs_dropped")
-        n_started = Signal(8, name="obs_started")
-        m.d.sync += [n_cand.eq(n_cand + cand), n_kept.eq(n_kept + dut.k_valid),
-                     n_admitted.eq(n_admitted + (cand & admitted)),
-                     n_dropped.eq(n_dropped + dut.d_valid), n_started.eq(n_started + dut.s_valid)]
-        # The frame's totals at frame_done, which its last band's event carries to the footer.
-        fin_admitted = Signal(8, name="fin_admitted")
-        fin_started = Signal(8, name="fin_started")
-        fin_dropped = Signal(8, name="fin_dropped")
-        cur_to = Signal(name="env_record_cur")
-        m.d.comb += cur_to.eq(0)
-        for b in range(bands):
-            with m.If(cur_band == b):
-                m.d.comb += cur_to.eq(r_band[b])
         with m.If(dut.frame_done):
-            m.d.sync += [last_cy.eq(0), cur_valid.eq(0), prev_valid.eq(0), n_cand.eq(0),
-                         n_kept.eq(0), n_admitted.eq(0), n_dropped.eq(0), n_started.eq(0),
-                         fin_admitted.eq(n_admitted), fin_started.eq(n_started),
-                         fin_dropped.eq(n_dropped), ebase.eq(ebase + bands)]
-            m.d.sync += [s.eq(0) for s in kept + started + drops + recs]
-            # The open band's records still to come become the late band's.
-            m.d.sync += [late_left.eq(cur_started - cur_recs - cur_to),
-                         late_written.eq(cur_recs + cur_to), late_bank.eq(bank_of(cur_band))]
+            m.d.sync += [any_cand.eq(0), seen.eq(0), n.eq(0), ptr.eq(0), taken.eq(0),
+                         n_cand.eq(0), n_adm.eq(0), lp_valid.eq(0), row_valid.eq(0)]
+            m.d.sync += [s.eq(0) for s in sflags]
 
-        # -- candidate side: at most band_depth kept per band, the rest counted -----------------
+        # -- properties --------------------------------------------------------------------
+        p.asserts(dut.k_valid == keep, "admission: kept exactly as the cell rule keeps")
         for b in range(bands):
-            p.lemma(kept[b] <= depth, "candidates: at most band_depth kept per band")
-        p.lemma(~dut.k_valid | (cand & admitted), "candidates: kept only if admitted")
-        p.lemma(probe["candidates"][:8] == n_cand, "candidates: every candidate counted")
-        p.lemma((probe["overflow"] + n_kept)[:8] == n_admitted,
-                "candidates: admitted = kept + overflow")
-        adm_open, adm_band, adm_count = probe["adm_open"], probe["adm_band"], probe["adm_count"]
+            p.asserts(count[b] <= depth, "admission: at most band_depth kept per band")
+        p.asserts(~dut.k_valid | (n < slots), "admission: the frame's kept candidates fit")
+        p.asserts(dut.candidates[:8] == n_cand, "admission: every candidate counted")
+        p.asserts((dut.overflow + n)[:8] == n_adm, "admission: admitted = kept + overflow")
+        p.asserts(dut.peak_band <= depth, "peak_band at most band_depth")
+        p.asserts(dut.peak_queue <= c.keypoint_queue_depth,
+                  "peak_queue at most keypoint_queue_depth")
+        head = Cat(dut.k_x, dut.k_y, dut.k_score, dut.k_strong)
+        p.asserts(~dut.k_rdy | (has_nxt & decided(dut.c_row, y_of[nxt])
+                                & (head == word[nxt])),
+                  "head: the next survivor in the order kept, its band decided")
+        p.asserts(~dut.k_valid | kq.w_rdy, "queue: never written when full")
+        p.asserts(kq.level <= depth, "queue: at most band_depth keypoints")
+        p.asserts(~d_valid | (probe["survive"] == survive_of[d_index]),
+                  "decision: the cell flag read is the model's (final)")
+        p.asserts(~dut.frame_done | ((kq.level == 0) & ~d_valid & (kh.level == 0)),
+                  "frame_done: the filter holds no keypoint")
+
+        # -- invariants (make the above inductive) ------------------------------------------
+        adm_open, adm_band = probe["adm_open"], probe["adm_band"]
+        adm_count, c_flag = probe["adm_count"], probe["c_flag"]
+        flags = [probe[f"flags_{i}"] for i in range(nbanks)]
+        p.asserts(adm_open == any_cand, "invariant: a band is open once a candidate came")
+        p.asserts(~any_cand | ((adm_band == band(last_cy)) & (adm_count == count_of[adm_band])
+                               & row_valid & (last_row >= last_cy) & seen.bit_select(adm_band, 1)),
+                  "invariant: the open band is the last candidate's, adm_count its kept")
         for b in range(bands):
-            p.lemma(~adm_open | (adm_band != b) | (kept[b] == adm_count),
-                    "invariant: adm_count is the kept count of its band")
-            p.lemma((adm_open & (adm_band >= b)) | (kept[b] == 0),
-                    "invariant: no kept candidate in a band not reached yet")
-        p.lemma(~adm_open | (adm_band == (last_cy >> rows_log)),
-                "invariant: adm_band is the band of the last candidate")
+            p.asserts(~seen[b] | (any_cand & (b <= band(last_cy))
+                                  & (flags[b % nbanks] == sflags[b])),
+                      "invariant: the flags of a band with candidates are the model's")
+            p.asserts(seen[b] | (sflags[b] == 0), "invariant: no flag in a band not seen")
+        p.asserts(~(lp_valid & (~any_cand | (band(lp_y) >= band(last_cy))))
+                  | (c_flag == flag_at(lp_x, lp_y)),
+                  "invariant: c_flag is the model's flag of the position a beat ahead")
+        p.asserts((n == 0) | any_cand, "invariant: kept candidates only after a candidate")
+        for j in range(slots):
+            in_list = j < n
+            p.asserts(~in_list | ((ey[j] >= first_row) & (ey[j] < end_row) & (ey[j] <= last_cy)
+                                  & seen.bit_select(band(ey[j]), 1)),
+                      "invariant: kept candidates are candidates up to the last one, in seen bands")
+            if j + 1 < slots:
+                p.asserts(~(j + 1 < n) | (ey[j] <= ey[j + 1]),
+                          "invariant: kept candidates in raster order")
+        p.asserts((ptr <= taken) & (taken <= n) & (n <= slots),
+                  "invariant: popped <= taken <= kept <= slots")
+        p.asserts(lq == n - taken, "invariant: the queue holds the kept ones not taken")
+        p.asserts(kq.level == lq, "invariant: the queue's level is the model's")
+        for i in range(kq.depth):
+            p.asserts(~(i < lq) | (sq[i] == word[taken + i]),
+                      "invariant: the queue's entries are the kept ones not taken, in order")
+        p.asserts(~d_valid | ((taken >= ptr + 1) & (d_word == word[d_index])
+                              & row_valid & decided(last_row, y_of[d_index])),
+                  "invariant: the decision holds the last one taken, its band decided")
+        p.asserts(kh.level == lh, "invariant: the head's level is the model's")
+        end = Signal(range(slots + 1), name="obs_decided_end")    # taken and past the decision
+        m.d.comb += end.eq(taken - d_valid)
+        for i in range(kh.depth):
+            p.asserts(~(i < lh) | ((sh[i] == word[hi[i]]) & (hi[i] >= ptr) & (hi[i] < end)
+                                   & survive_of[hi[i]] & row_valid
+                                   & decided(last_row, y_of[hi[i]])),
+                      "invariant: the head's entries are decided survivors past the decision")
+            if i + 1 < kh.depth:
+                p.asserts(~(i + 1 < lh) | (hi[i] < hi[i + 1]),
+                          "invariant: the head's entries in the order kept")
+        for j in range(slots):
+            in_head = sum(((i < lh) & (hi[i] == j)).as_unsigned() for i in range(kh.depth))
+            p.asserts(~((j >= ptr) & (j < end) & survive[j]) | (in_head != 0),
+                      "invariant: every survivor past the decision, not popped, is in the head")
+        # Draining: with no survivor left and the candidate stage past the candidates' rows,
+        # the decision discards one keypoint a cycle; ``drain`` counts the cycles it needs.
+        drain = Signal(range(kq.depth + 3), name="obs_drain")
+        m.d.comb += drain.eq(Mux(kq_inner != 0, kq_inner + 2, Mux(kq.r_rdy, 2, d_valid)))
+        p.asserts(~((quiet != 0) & ~has_nxt) | (drain == 0) | (drain + quiet <= depth + 2),
+                  "invariant: the last non-survivors drain during the quiet cycles")
 
-        # -- accounting: dropped + started + overflow ---------------------------------------------
-        d_overflow, d_dropped = probe["overflow"], probe["dropped"]
-        p.lemma(d_dropped[:8] == n_dropped, "accounting: every dropped keypoint counted")
-        p.lemma(n_started + n_dropped == total(started[b] + drops[b] for b in range(bands)),
-                "invariant: starts and drops of the frame are in its bands")
-        p.lemma(n_kept == total(kept), "invariant: kept of the frame are in its bands")
-        with m.If(dut.frame_done):
-            p.lemma((d_overflow + d_dropped + n_started)[:8] == n_admitted,
-                    "accounting: admitted = started + dropped + overflow at frame_done")
-        closing, closing_last = probe["closing"], probe["closing_last"]
-        p.lemma(~(closing & closing_last)
-                | ((probe["closing_dropped"][:8] == fin_dropped)
-                   & ((probe["closing_overflow"] + fin_dropped + fin_started)[:8] == fin_admitted)),
-                "accounting: the last band's event carries the frame's dropped and overflow")
+        # Bounded progress: the next survivor reaches the head within WAIT cycles of its band's
+        # decision (the keypoints ahead of it are decided non-survivors, discarded one a cycle,
+        # and the head holds nothing before it). ``remaining`` bounds the cycles still needed:
+        # one per keypoint from it to the queue's head, one more while the queue's read
+        # register loads, then the decision register and the head's read register.
+        waiting = Signal(name="obs_waiting")
+        wait = Signal(range(WAIT + 1), name="obs_wait")
+        remaining = Signal(range(kq.depth + 4), name="obs_remaining")
+        m.d.comb += [
+            waiting.eq(has_nxt & decided(dut.c_row, y_of[nxt]) & ~dut.k_rdy),
+            remaining.eq(Mux(nxt >= taken, nxt - taken + 3 + ~kq.r_rdy,
+                             Mux(d_valid & (nxt == d_index), 2, 1))),
+        ]
+        with m.If(waiting & (wait != WAIT)):
+            m.d.sync += wait.eq(wait + 1)
+        with m.Elif(~waiting):
+            m.d.sync += wait.eq(0)
+        p.asserts(~waiting | (wait < WAIT),
+                  f"head: the next survivor reaches it within {WAIT} cycles of its band's decision")
+        p.asserts(~waiting | (wait + remaining <= WAIT),
+                  "invariant: the cycles the next survivor still needs to reach the head")
 
-        # -- band buffer --------------------------------------------------------------------------
-        wcount, closing_count = probe["wcount"], probe["closing_count"]
-        closing_left = probe["closing_left"]
-        open_valid, open_band = probe["open_valid"], probe["open_band"]
-        open_bank = probe["open_bank"]
-        closing_bank = probe["closing_bank"]
-        wports = [probe.submodule(f"bank{i}").write_ports[0] for i in range(2)]
-        w_any = wports[0].en | wports[1].en
-        w_bank = wports[1].en
-        w_addr = Signal.like(wports[0].addr, name="obs_write_addr")
-        m.d.comb += w_addr.eq(wports[0].addr | wports[1].addr)
-        p.lemma(wcount <= depth, "band buffer: wcount <= band_depth")
-        p.lemma(closing_count <= depth, "band buffer: closing_count <= band_depth")
-        p.lemma(~(wports[0].en & wports[1].en), "band buffer: one bank written at a time")
-        p.lemma(dut.w_valid == w_any, "band buffer: every record is written")
-        p.lemma(~dut.w_valid | ((w_addr < depth) & (wports[0].addr == wports[1].addr)),
-                "band buffer: records written below band_depth")
-        p.lemma(~dut.w_valid | ((w_bank == r_bank) & (w_addr == r_index)),
-                "band buffer: a record is written into its band's bank, at its place in the band")
-        begin = probe["begin_closing"]
-        p.lemma(~(begin & closing), "band buffer: at most one band closing")
-        p.lemma(~dut.frame_done | ~closing, "band buffer: no band closing at frame_done")
-        # Invariants: the design's open and closing bands are the model's.
-        p.lemma(probe["outstanding"] == outstanding, "invariant: outstanding records counted")
-        p.lemma(probe["band_base"] == ebase, "invariant: band base")
-        p.lemma((open_valid == cur_valid)
-                & (~open_valid | ((open_band == cur_band) & (open_bank[0] == bank_of(cur_band))
-                                  & (wcount == cur_recs))),
-                "invariant: the open band is the model's")
-        p.lemma(~prev_valid | (cur_valid & (prev_band < cur_band)), "invariant: previous band")
-        p.lemma((late_left + late_written) <= depth, "invariant: the late band fits")
-        for b in range(bands):
-            p.lemma(started[b] + drops[b] <= kept[b], "invariant: started + dropped <= kept")
-            p.lemma(recs[b] <= started[b], "invariant: records <= started")
-            # (Candidates are kept ahead of the start row, so kept[b] may be anything.)
-            p.lemma((cur_valid & (b <= cur_band))
-                    | ((started[b] == 0) & (drops[b] == 0) & (recs[b] == 0)),
-                    "invariant: nothing started in a band not opened yet")
-            other = ~(cur_valid & (cur_band == b))
-            p.lemma(~other | closing | (started[b] == recs[b]),
-                    "invariant: not closing, only the open band has records to come")
-            p.lemma(~other | ~closing | closing_last | ~(prev_band == b) | ~prev_valid
-                    | (started[b] == recs[b] + closing_left),
-                    "invariant: the closing band's records to come")
-            p.lemma(~other | ~closing | (~closing_last & prev_valid & (prev_band == b))
-                    | (started[b] == recs[b]),
-                    "invariant: only the open and the closing band have records to come")
-        p.lemma(closing | (late_left == 0), "invariant: late records only while closing")
-        p.lemma(~(closing & closing_last)
-                | ((late_left == closing_left) & (late_written == closing_count)
-                   & (late_bank == closing_bank[0]) & ~prev_valid),
-                "invariant: the closing last band is the late band")
-        prev_recs = Signal(cnt, name="env_prev_records")
-        prev_started = Signal(cnt, name="env_prev_started")
-        for b in range(bands):
-            with m.If(prev_band == b):
-                m.d.comb += [prev_recs.eq(recs[b]), prev_started.eq(started[b])]
-        p.lemma(~closing | closing_last
-                | (prev_valid & (late_left == 0) & (closing_bank[0] == bank_of(prev_band))
-                   & (closing_count == prev_recs) & (closing_left == prev_started - prev_recs)),
-                "invariant: a closing band of the frame is the previous band")
-        close = probe["close"]
-        # (Follows from the invariants: a band is queued with every record of its keypoints.)
-        p.lemma(~close | Mux(closing_last, late_left == 0, prev_started == prev_recs),
-                "band buffer: a band closes complete")
-
-        # -- banks and the event FIFO ------------------------------------------------------------
-        count_lo = 1 + bank_bits
-        count_bits = depth.bit_length()
-        ev_depth = events.depth
-        q_bank = [Signal(name=f"queue_bank_{i}") for i in range(ev_depth)]
-        q_count = [Signal(count_bits, name=f"queue_count_{i}") for i in range(ev_depth)]
-        q_level = Signal(range(ev_depth + 1), name="queue_level")
-        push = events.w_en & events.w_rdy
-        pop = events.r_en & events.r_rdy
-        with m.If(pop):
-            for i in range(ev_depth - 1):
-                m.d.sync += [q_bank[i].eq(q_bank[i + 1]), q_count[i].eq(q_count[i + 1])]
-        with m.If(push):
-            for i in range(ev_depth):
-                with m.If(q_level - pop == i):
-                    m.d.sync += [q_bank[i].eq(events.w_data[0]),
-                                 q_count[i].eq(events.w_data[count_lo:count_lo + count_bits])]
-        m.d.sync += q_level.eq(q_level + push - pop)
-        r_count = events.r_data[count_lo:count_lo + count_bits]
-        contract = (events.level == q_level) & (
-            ~events.r_rdy | ((q_level > 0) & (events.r_data[0] == q_bank[0])
-                             & (r_count == q_count[0])))
-        if self.bounded:
-            p.asserts(contract, "event FIFO contract: level and head are the model queue's")
-        else:
-            p.assumes(contract, "event FIFO contract: level and head are the model queue's")
-
-        emitting = probe.in_state("emit", "Band")
-        ev = probe["event"]
-        rbank, ev_count = ev[0], ev[count_lo:count_lo + count_bits]
-        busy = probe["bank_busy"]
-        index = probe["emit_index"]
-        for i in range(2):
-            p.asserts(~(wports[i].en & emitting & (rbank == i)),
-                      "band buffer: no write into the bank being emitted")
-        p.asserts(~probe["issue"] | (index < depth), "band buffer: reads stay below band_depth")
-        p.asserts(~events.w_en | events.w_rdy, "event FIFO: no write when full")
-        p.asserts(events.level <= 2, "event FIFO: at most 2 events (one per bank)")
-        if self.bounded:
-            # A band closes at least a cycle after it begins closing, and the emitter takes an
-            # event as soon as the FIFO shows it: so one event at most waits. That depends on
-            # the FIFO's latency, which its contract leaves out: BMC only.
-            p.asserts(events.level <= 1, "event FIFO: at most 1 event waiting")
-        # Invariants: each busy bit has exactly one owner -- the open band, the closing band, a
-        # queued event or the event being emitted -- and the counts of queued and emitted events
-        # fit a band.
-        for b in range(2):
-            owners = [open_valid & (open_bank[0] == b), closing & (closing_bank[0] == b),
-                      emitting & (rbank == b)]
-            owners += [(q_level > i) & (q_bank[i] == b) for i in range(ev_depth)]
-            n_owners = total(owners)
-            p.asserts(busy[b] == (n_owners == 1), "invariant: a busy bit has one owner")
-            p.asserts(n_owners <= 1, "invariant: a bank has at most one owner")
-        for i in range(ev_depth):
-            p.asserts((q_level <= i) | (q_count[i] <= depth),
-                      "invariant: a queued band holds at most band_depth")
-        p.asserts(~emitting | ((ev_count <= depth) & (index <= ev_count)),
-                  "invariant: the emitted band holds at most band_depth, index within it")
-        p.covers((events.level == 1) & closing, "a band waiting while the next closes")
-        p.covers(emitting & dut.w_valid, "a band written while another is emitted")
-        p.covers(wcount == depth, "a full band")
-        p.covers(cand & admitted & ~dut.k_valid, "an overflow")
-        p.covers(dut.stall & ~dut.ending, "bank-busy stall")
-        p.covers(dut.stall & dut.ending & closing, "frame end waits for the closing band")
-        p.covers(dut.d_valid, "a dropped keypoint")
-        p.covers(dut.w_valid & probe["to_closing"] & open_valid,
-                 "a record of the closing band while the next is open")
-        p.covers(r_late & cur_valid, "a record of the last frame's band in the next frame")
-        p.covers(dut.m_axis.tvalid & dut.m_axis.tlast, "a footer")
+        # -- reachability ------------------------------------------------------------------
+        p.covers(cand & admit & ~dut.k_valid, "a band overflowing")
+        p.covers(d_valid & ~probe["survive"], "a weak keypoint discarded at the decision")
+        p.covers(dut.k_rdy & ~dut.k_strong, "a weak survivor at the head")
+        p.covers(d_valid & probe["survive"] & ~kh.w_rdy, "a survivor waiting for a full head")
+        p.covers(dut.frame_done & (ptr != 0), "a frame end after its survivors were popped")
+        p.covers(cand & ~probe["adm_same"] & (Array(flags)[band(dut.c_y) % nbanks] != 0),
+                 "a band's first candidate clears its bank")
         if self.false_property:
-            # Deliberately false: bands do fill up (the flow must find it).
-            p.asserts(wcount < depth, "FALSE: a band never fills")
+            # Deliberately false: the decision does discard (the flow must find it).
+            p.asserts(~(d_valid & ~probe["survive"]),
+                      "FALSE: no keypoint is discarded at the decision")
         self.names = p.names
         return m
 
 
 class FifoContract(Elaboratable):
-    """The contract :class:`CellsBuffers` assumes of its event FIFO, on the FIFO alone.
+    """The contract :class:`CellsQueue` assumes of the FIFO ``name`` of ``Cells``, on a FIFO of
+    its width and depth alone.
 
-    A ``SyncFIFOBuffered`` of the event FIFO's width and depth, every input free (``w_en``,
-    ``w_data``, ``r_en``, reset): its ``level`` is the number of entries written and not read,
-    and whenever ``r_rdy`` its ``r_data`` is the oldest of them -- against a model queue of the
-    whole entries. The FIFO's memory can not be named in a property, so this is BMC.
+    Every input free (``w_en``, ``w_data``, ``r_en``, reset): whenever ``r_rdy``, ``r_data``
+    is the oldest entry written and not read, against a model queue of the whole entries (and
+    ``level`` counts them). The FIFO's memory can not be named in a property, so this is BMC.
     """
 
-    def __init__(self, config=CONFIG, false_property=False):
-        # The event FIFO's shape, read off an elaborated Cells.
-        events = Probe(Fragment.get(Cells(config), None)).submodule("events")
-        self.depth = events.depth
-        self.fifo = SyncFIFOBuffered(width=events.width, depth=events.depth)
+    def __init__(self, name="queue", config=CONFIG, false_property=False):
+        # The FIFO's shape, read off an elaborated Cells.
+        shape = Probe(Fragment.get(Cells(config), None)).submodule(name)
+        self.depth = shape.depth
+        self.fifo = SyncFIFOBuffered(width=shape.width, depth=shape.depth)
         self.false_property = false_property
         self.names = {}
 
@@ -490,23 +413,11 @@ class FifoContract(Elaboratable):
         f = self.fifo
         m.submodules.fifo = f
         p = Properties(m)
-        entries = [Signal(f.width, name=f"queue_{i}") for i in range(self.depth)]
-        q_level = Signal(range(self.depth + 1), name="queue_level")
-        push = f.w_en & f.w_rdy
-        pop = f.r_en & f.r_rdy
-        with m.If(pop):
-            for i in range(self.depth - 1):
-                m.d.sync += entries[i].eq(entries[i + 1])
-        with m.If(push):
-            for i in range(self.depth):
-                with m.If(q_level - pop == i):
-                    m.d.sync += entries[i].eq(f.w_data)
-        m.d.sync += q_level.eq(q_level + push - pop)
-        p.asserts(f.level == q_level, "FIFO: level counts the entries")
-        p.asserts(~f.r_rdy | ((q_level > 0) & (f.r_data == entries[0])),
+        entries, level, _ = _model_queue(m, f, "model")
+        p.asserts(f.level == level, "FIFO: level counts the entries")
+        p.asserts(~f.r_rdy | ((level > 0) & (f.r_data == entries[0])),
                   "FIFO: r_data is the oldest entry")
-        p.asserts(f.w_rdy | (q_level > 0), "FIFO: an empty FIFO takes a write")
-        p.covers(q_level == self.depth, "FIFO full")
+        p.covers(level == self.depth, "FIFO full")
         if self.false_property:
             p.asserts(~f.r_rdy | (f.r_data == 0), "FALSE: the FIFO reads zeros")
         self.names = p.names

@@ -1,4 +1,5 @@
-"""Mutants: copies of ``hw/cells.py`` and ``hw/video.py`` with one bug each, loaded in memory.
+"""Mutants: copies of ``hw/cells.py``, ``hw/records.py`` and ``hw/video.py`` with one bug each,
+loaded in memory.
 
 Each mutant replaces one exact piece of the source text and must make a given proof fail (not
 PASS), so that the proofs are seen to have teeth beyond their one deliberately false property.
@@ -9,7 +10,7 @@ import types
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import cells, video
+from . import cells, records, video
 
 __all__ = ["Mutant", "MUTANTS", "load"]
 
@@ -19,7 +20,7 @@ _HW = Path(__file__).resolve().parents[2] / "hw"
 @dataclass(frozen=True)
 class Mutant:
     name: str
-    file: str          # "cells" or "video"
+    file: str          # "cells", "records" or "video"
     old: str
     new: str
     proof: str         # the proof that must not pass
@@ -27,41 +28,59 @@ class Mutant:
 
 
 MUTANTS = [
-    Mutant("no_bank_busy_stall", "cells",
-           "stall_n.eq((opening_n & busy_n.bit_select(nn_bank[0], 1))\n"
-           "                           | ", "stall_n.eq(", "cells_buffers",
-           "a band opens in a bank that is still being emitted"),
-    Mutant("stall_a_cycle_late", "cells",
-           "(opening_n & busy_n.bit_select(nn_bank[0], 1))",
-           "(opening & busy.bit_select(n_bank[0], 1))", "cells_buffers",
-           "the bank-busy stall looks at this cycle's band, not the next cycle's"),
-    Mutant("no_ending_stall", "cells", "\n                           | (self.ending & closing_n)),",
-           "),", "cells_buffers",
-           "the frame ends while a band is still closing (its closing state is overwritten)"),
-    Mutant("closing_left_with_this_record", "cells",
-           "closing_left.eq(outstanding - self.w_valid)", "closing_left.eq(outstanding)",
-           "cells_buffers", "a record written as its band begins closing is still waited for"),
-    Mutant("close_before_last_record", "cells",
-           "close.eq(closing & (closing_left == 0) & events.w_rdy)",
-           "close.eq(closing & events.w_rdy)", "cells_buffers",
-           "a band is queued before its last records have come"),
-    Mutant("dropped_not_in_event", "cells", "closing_dropped.eq(dropped)]",
-           "closing_dropped.eq(0)]", "cells_buffers",
-           "the footer does not carry the frame's dropped count"),
     Mutant("keep_one_more", "cells", "(adm_count >= depth)", "(adm_count > depth)",
-           "cells_buffers", "a band keeps band_depth + 1 candidates"),
+           "cells_queue", "a band keeps band_depth + 1 candidates"),
     Mutant("overflow_uncounted", "cells", "with m.If(admitted & ~self.k_valid):",
-           "with m.If(admitted & ~self.k_valid & self.c_strong):", "cells_buffers",
+           "with m.If(admitted & ~self.k_valid & self.c_strong):", "cells_queue",
            "weak admitted candidates that do not fit are not counted"),
-    Mutant("output_fifo_no_room", "cells", "(out.level < _OUT_DEPTH - 4)",
-           "(out.level < _OUT_DEPTH)", "cells_axis",
-           "emission issues a read without room for it in the output FIFO"),
+    Mutant("flags_not_cleared", "cells",
+           "flags[c_bank].eq(Mux(self.c_strong, cell_bit, 0))",
+           "flags[c_bank].eq(flags[c_bank] | Mux(self.c_strong, cell_bit, 0))", "cells_queue",
+           "a band's first candidate does not clear the flags its bank held for an older band"),
+    Mutant("flag_ahead_of_older_band", "cells",
+           "c_flag.eq(p_same & ((adm_same & p_flag) | p_set))",
+           "c_flag.eq(p_same & (p_flag | p_set))", "cells_queue",
+           "the flag looked up a beat ahead for a band's second candidate is its bank's old flag "
+           "when the first one opened the band"),
+    Mutant("decide_on_last_row", "cells", "decided.eq((self.c_row > band_last)",
+           "decided.eq((self.c_row >= band_last)", "cells_queue",
+           "a band is decided while the candidate stage is still on its last row"),
+    Mutant("decide_at_once", "cells", "take.eq(kq.r_rdy & decided & (~d_valid | leave))",
+           "take.eq(kq.r_rdy & (~d_valid | leave))", "cells_queue",
+           "the decision takes a keypoint without waiting for its band"),
+    Mutant("decision_overwritten", "cells", "take.eq(kq.r_rdy & decided & (~d_valid | leave))",
+           "take.eq(kq.r_rdy & decided)", "cells_queue",
+           "a keypoint is taken into the decision register while a survivor waits there"),
+    Mutant("weak_always_survives", "cells",
+           "survive.eq(d_strong | ~flags[bank_of(d_y)].bit_select(cell_of(d_x), 1))",
+           "survive.eq(1)", "cells_queue",
+           "the decision keeps weak keypoints in a cell with a strong one"),
+    Mutant("room_one_more", "records", "self.room.eq(used <= depth - 2)",
+           "self.room.eq(used <= depth - 1)", "records_reserve",
+           "room counts the beat of this cycle's start as free"),
+    Mutant("footer_before_records", "records",
+           "write_footer.eq(pending & (outstanding == 0) & ~self.w_valid & ~self.frame_done)",
+           "write_footer.eq(pending & ~self.w_valid & ~self.frame_done)", "records_reserve",
+           "the footer is written while a record of its frame is still to come"),
+    Mutant("dropped_not_snapshotted", "records", "f_dropped.eq(dropped), dropped.eq(0)]",
+           "dropped.eq(0)]", "records_reserve",
+           "the footer does not carry the frame's dropped count"),
+    Mutant("strong_miscounted", "records", "kp_strong.eq(kp_strong + self.w_strong)",
+           "kp_strong.eq(kp_strong + 1)", "records_reserve",
+           "every record is counted as strong in the footer"),
+    Mutant("read_without_tready", "records", "out.r_en.eq(self.m_axis.tready)",
+           "out.r_en.eq(1)", "records_axis",
+           "the output queue drops its head beat whether or not the sink took it"),
     Mutant("drop_unflagged", "video",
            "with m.Elif(~discard):\n                            m.d.sync += self.errors[2].eq(1)",
            "with m.Elif(~discard):\n                            pass", "video",
            "a beat before a start of frame is dropped without bit 2"),
     Mutant("flush_short", "video", "flush_last.eq(count == self._flush - 2)",
            "flush_last.eq(count == self._flush - 3)", "video", "one flush step too few"),
+    Mutant("flush_stays_on_row", "video",
+           "                with m.If(~self.stall):\n                    advance()\n",
+           "                with m.If(~self.stall):\n                    set_x(x + 1, x)\n",
+           "video_flush_rows", "the flush does not wrap to the next row below the frame"),
     Mutant("errors_cleared_at_sof", "video", "m.d.sync += discard.eq(0)\n",
            "m.d.sync += [discard.eq(0), self.errors.eq(0)]\n", "video",
            "bit 2 of beats dropped before a start of frame is lost at that start of frame"),
@@ -74,6 +93,9 @@ MUTANTS = [
            "video", "a held start of frame takes the thresholds of the cycle it begins in"),
 ]
 
+#: The component class of each mutated file, and the proof module that builds it.
+_TARGETS = {"cells": ("Cells", cells), "records": ("Records", records), "video": ("VideoIn", video)}
+
 
 def load(mutant):
     """Return the mutated component class, or ``None`` if the source no longer has the text."""
@@ -85,15 +107,14 @@ def load(mutant):
     module.__package__ = "orbacc.hw"
     module.__file__ = str(path)
     exec(compile(text.replace(mutant.old, mutant.new), str(path), "exec"), module.__dict__)
-    return module.Cells if mutant.file == "cells" else module.VideoIn
+    return getattr(module, _TARGETS[mutant.file][0])
 
 
 class patched:
     """Context manager: the proofs build ``mutant`` instead of the real component."""
 
     def __init__(self, mutant, cls):
-        self._target = cells if mutant.file == "cells" else video
-        self._attr = "Cells" if mutant.file == "cells" else "VideoIn"
+        self._attr, self._target = _TARGETS[mutant.file]
         self._cls = cls
 
     def __enter__(self):

@@ -3,10 +3,10 @@
 Run one or all from the repository root::
 
     python -m tb.formal.proofs --list
-    python -m tb.formal.proofs cells_axis video       # or no name: all of them
-    python -m tb.formal.proofs --workdir /tmp/f cells_banks   # keep the jobs and traces
+    python -m tb.formal.proofs cells_queue video      # or no name: all of them
+    python -m tb.formal.proofs --workdir /tmp/f records_reserve   # keep the jobs and traces
 
-Each entry builds a wrapper of ``tb/formal/cells.py`` or ``tb/formal/video.py`` and runs one
+Each entry builds a wrapper of ``tb/formal/cells.py``, ``records.py`` or ``video.py`` and runs one
 SymbiYosys task on it; ``expect`` is ``PASS`` for a proof and ``FAIL`` for the deliberately
 false property of that file (the flow must find it, and the failure must be that property).
 The solver is Z3 (``z3-solver``); ``ORBACC_FORMAL_SOLVER=yices`` uses ``yices-smt2`` (the
@@ -24,7 +24,7 @@ from pathlib import Path
 
 from amaranth.back import rtlil
 
-from . import cells, flow, video
+from . import cells, flow, records, video
 
 __all__ = ["Proof", "PROOFS", "solver", "run_proof", "structural_check"]
 
@@ -46,45 +46,56 @@ class Proof:
 
 
 PROOFS = [
-    Proof("cells_axis", lambda: cells.CellsAxis(), "prove", 3, "PASS",
-          "Cells m_axis: AXI4-Stream source rules, output FIFO never written when full; "
-          "all inputs free (k-induction, unbounded)"),
-    Proof("cells_axis_false", lambda: cells.CellsAxis(false_property=True), "bmc", 10, "FAIL",
-          "deliberately false: m_axis.tvalid never high", "FALSE: m_axis.tvalid is never high"),
-    Proof("cells_axis_cover", lambda: cells.CellsAxis(), "cover", 32, "PASS",
-          "reachability: a footer sent, a stalled beat on m_axis, the output FIFO full"),
-    Proof("cells_buffers", lambda: cells.CellsBuffers(), "prove", 3, "PASS",
-          "Cells candidate side, band buffer, banks and event FIFO under the top's contract: "
-          "<= band_depth kept per band, admitted = kept + overflow, every dropped keypoint "
-          "counted, admitted = started + dropped + overflow at frame_done and in the last "
-          "band's event, every record written into its own band's bank at its place (below "
-          "band_depth), at most one band closing, none at frame_done, no write into the bank "
-          "being emitted, reads below band_depth, event FIFO never written when full and never "
-          "holding more than 2 (k-induction, unbounded; assumes the event FIFO's contract, see "
-          "fifo_contract)"),
-    Proof("cells_buffers_false", lambda: cells.CellsBuffers(false_property=True), "bmc", 8,
-          "FAIL", "deliberately false: a band never fills", "FALSE: a band never fills"),
-    Proof("cells_banks", lambda: cells.CellsBuffers(bounded=True), "bmc", 16, "PASS",
-          "the bank and event-FIFO properties of cells_buffers without assuming the FIFO "
-          "contract (asserted on the FIFO in place instead), and at most 1 event waiting (BMC)"),
-    Proof("fifo_contract", lambda: cells.FifoContract(), "bmc", 12, "PASS",
-          "the event FIFO (SyncFIFOBuffered, its width and depth 4) alone, inputs free: level "
-          "counts the entries, r_data is the oldest (BMC)"),
-    Proof("fifo_contract_false", lambda: cells.FifoContract(false_property=True), "bmc", 12,
+    Proof("cells_queue", lambda: cells.CellsQueue(), "prove", 2, "PASS",
+          "Cells under the top's contract, against a model of the cell rule: kept exactly as the "
+          "rule keeps (<= band_depth per band), every candidate counted, admitted = kept + "
+          "overflow; the head (k_*) is always the next survivor in the order kept, its band "
+          "decided, and gets there within 5 cycles of the decision; the flag read at the "
+          "decision is final; the keypoint queue never written when full; empty at frame_done "
+          "(k-induction, unbounded; assumes the FIFO contract of its two FIFOs, see fifo_queue "
+          "and fifo_head)"),
+    Proof("cells_queue_false", lambda: cells.CellsQueue(false_property=True), "bmc", 8, "FAIL",
+          "deliberately false: no keypoint is discarded at the decision",
+          "FALSE: no keypoint is discarded at the decision"),
+    Proof("cells_queue_cover", lambda: cells.CellsQueue(), "cover", 20, "PASS",
+          "reachability: a band overflowing, a weak keypoint discarded at the decision, a weak "
+          "survivor at the head, a survivor waiting for a full head, a frame end after its "
+          "survivors were popped, a band's first candidate clearing its bank"),
+    Proof("fifo_queue", lambda: cells.FifoContract("queue"), "bmc", 15, "PASS",
+          "the keypoint queue's FIFO (SyncFIFOBuffered, 21 bits, depth 5) alone, inputs free: "
+          "level counts the entries, r_data is the oldest (BMC)"),
+    Proof("fifo_head", lambda: cells.FifoContract("head"), "bmc", 10, "PASS",
+          "the head FIFO (SyncFIFOBuffered, 21 bits, depth 3) alone, inputs free: level counts "
+          "the entries, r_data is the oldest (BMC)"),
+    Proof("fifo_false", lambda: cells.FifoContract("head", false_property=True), "bmc", 10,
           "FAIL", "deliberately false: the FIFO reads zeros", "FALSE: the FIFO reads zeros"),
-    Proof("cells_banks_false", lambda: cells.CellsBuffers(bounded=True, false_property=True),
-          "bmc", 16, "FAIL", "deliberately false: a band never fills",
-          "FALSE: a band never fills"),
-    Proof("cells_banks_cover", lambda: cells.CellsBuffers(bounded=True), "cover", 10, "PASS",
-          "reachability within the BMC depth: full band, overflow, dropped keypoint, bank-busy "
-          "stall, frame end waiting for a closing band, a record of the closing band while the "
-          "next is open, a record of a frame's last band in the next frame, a band waiting "
-          "while the next closes, a band written while another is emitted, a footer"),
+    Proof("records_axis", lambda: records.RecordsAxis(), "prove", 2, "PASS",
+          "Records m_axis: AXI4-Stream source rules; all inputs free (k-induction, unbounded)"),
+    Proof("records_axis_cover", lambda: records.RecordsAxis(), "cover", 6, "PASS",
+          "reachability: a footer sent, a stalled beat on m_axis"),
+    Proof("records_reserve", lambda: records.RecordsReserve(), "prove", 2, "PASS",
+          "Records under the top's contract: the output queue never written when full, "
+          "reservations within its depth; every record written as a keypoint beat of its "
+          "fields; one footer per frame end, written as soon as its frame's last record is in, "
+          "after exactly the records of its frame, with its candidates, overflow, errors, "
+          "dropped, and the keypoints, strong and weak written since the footer before "
+          "(k-induction, unbounded)"),
+    Proof("records_reserve_false", lambda: records.RecordsReserve(false_property=True), "bmc",
+          6, "FAIL", "deliberately false: a footer never counts a dropped keypoint",
+          "FALSE: a footer never counts a dropped keypoint"),
+    Proof("records_reserve_cover", lambda: records.RecordsReserve(), "cover", 12, "PASS",
+          "reachability: a footer sent, reservations exhausted, the output queue full, the "
+          "output stalled with no room, a frame's last record after its end, a footer written "
+          "as the next frame's first keypoint starts, a footer with a dropped keypoint"),
     Proof("video", lambda: video.VideoProof(), "prove", 2, "PASS",
           "VideoIn s_axis sink and frame tracking, all inputs free: stall contract, every en "
           "is a pixel/padding/flush/held start, every accepted beat a pixel, held or dropped "
-          "and flagged, raster positions, width*height then flush steps then frame_done "
-          "(k-induction, unbounded)"),
+          "and flagged, raster positions, width*height then flush steps in raster order below "
+          "the frame then frame_done (k-induction, unbounded)"),
+    Proof("video_flush_rows", lambda: video.VideoProof(flush=2 * video.CONFIG.width + 5),
+          "prove", 2, "PASS",
+          "the video proof with a flush of 2 * width + 5 steps: the flush wraps onto the rows "
+          "below the frame (k-induction, unbounded)"),
     Proof("video_false", lambda: video.VideoProof(false_property=True), "prove", 2, "FAIL",
           "deliberately false: every accepted beat is a pixel",
           "FALSE: every accepted beat is a pixel"),
@@ -92,6 +103,7 @@ PROOFS = [
           "reachability: a beat dropped before a start of frame, an early start of frame "
           "held, a broken line padded"),
 ]
+
 
 def run_proof(proof, workdir):
     """Run one proof; return its :class:`flow.Result`."""

@@ -10,8 +10,11 @@ A frame of ``CONFIG`` is 4096 beats, far beyond any BMC depth, so the proof is b
 (``mode prove``): it holds at every depth. The wrapper keeps a model of the documented frame
 structure computed from the ports only (``spec_*`` registers): positions in raster order from
 the start of frame, ``width * height`` of them (pixels or padding), then exactly ``flush`` flush
-steps at ``y = height``, then ``frame_done``. Invariants that tie that model to the FSM's
-registers make the properties inductive; they are asserted (proved) like the rest.
+steps whose positions go on in raster order below the frame, from ``(0, height)`` (``x`` wraps
+after ``width - 1``, ``y`` counts the rows below), then ``frame_done``. Invariants that tie
+that model to the FSM's registers make the properties inductive; they are asserted (proved)
+like the rest. The top's flush of :data:`CONFIG` (23 steps) stays on row ``height``; a proof
+with a longer flush (``flush=2 * width + 5``) covers the rows below it.
 """
 
 from amaranth.hdl import Elaboratable, Module, Signal
@@ -79,9 +82,9 @@ class VideoProof(Elaboratable):
                   "en with a beat: the pixel is the beat's")
         p.asserts(~dut.en | beat
                   | (state["Pad"] & (dut.pixel == 0) & (dut.y < h))
-                  | (state["Flush"] & (dut.y == h))
+                  | (state["Flush"] & (dut.y >= h))
                   | (state["Wait"] & held & dut.sof & (dut.pixel == held_pixel)),
-                  "en without a beat: padding (zero), flush (y = height) or the held start")
+                  "en without a beat: padding (zero), flush (y >= height) or the held start")
 
         # -- every accepted beat is a pixel, held for the next frame, or dropped and flagged -------
         footer_bit0 = Signal(name="spec_footer_bit0")  # bit 0 of the last footer
@@ -122,11 +125,14 @@ class VideoProof(Elaboratable):
         sy = Signal.like(dut.y, name="spec_y")
         n_flush = Signal(range(flush + 2), name="spec_flush")
 
-        def step(x_now, y_now):
-            at_end = (x_now == w - 1) & (y_now == h - 1)
-            with m.If(at_end):
-                m.d.sync += [complete.eq(1), n_flush.eq(0)]
-            with m.Elif(x_now == w - 1):
+        def step(x_now, y_now, frame=True):
+            # In raster order; the frame's last position is followed by the flush's first,
+            # (0, height), and the flush goes on in raster order below the frame.
+            if frame:
+                at_end = (x_now == w - 1) & (y_now == h - 1)
+                with m.If(at_end):
+                    m.d.sync += [complete.eq(1), n_flush.eq(0)]
+            with m.If(x_now == w - 1):
                 m.d.sync += [sx.eq(0), sy.eq(y_now + 1)]
             with m.Else():
                 m.d.sync += [sx.eq(x_now + 1), sy.eq(y_now)]
@@ -136,8 +142,9 @@ class VideoProof(Elaboratable):
         p.asserts(~dut.en | dut.sof | in_frame, "frame: no en outside a frame")
         p.asserts(~(dut.en & ~dut.sof & in_frame & ~complete) | ((dut.x == sx) & (dut.y == sy)),
                   "frame: positions in raster order")
-        p.asserts(~(dut.en & complete) | ((dut.y == h) & ~beat),
-                  "frame: after width x height positions only flush steps")
+        p.asserts(~(dut.en & complete) | (state["Flush"] & (dut.x == sx) & (dut.y == sy) & ~beat),
+                  "frame: after width x height positions only flush steps, in raster order "
+                  "below the frame from (0, height)")
         p.asserts(~dut.frame_done | (in_frame & complete & (n_flush == flush)),
                   "frame: frame_done after width x height positions and flush steps")
         with m.If(dut.en):
@@ -146,6 +153,7 @@ class VideoProof(Elaboratable):
                 step(0, 0)
             with m.Elif(complete):
                 m.d.sync += n_flush.eq(n_flush + 1)
+                step(sx, sy, frame=False)
             with m.Else():
                 step(sx, sy)
         with m.If(dut.frame_done):
@@ -162,9 +170,10 @@ class VideoProof(Elaboratable):
                                                      & (sx < w) & (sy < h)),
                   "invariant: Frame/Pad at the model's position")
         p.asserts(~state["Frame"] | (~discard & ~held), "invariant: Frame without discard, held")
-        p.asserts(~state["Flush"] | (in_frame & complete & (ny == h) & (n_flush == count)
-                                     & (count < flush)),
-                  "invariant: Flush counts the model's flush steps")
+        p.asserts(~state["Flush"] | (in_frame & complete & (nx == sx) & (ny == sy)
+                                     & (n_flush == count) & (count < flush)
+                                     & (sy * w + sx == h * w + count)),
+                  "invariant: Flush counts the model's flush steps, at the model's position")
         p.asserts(~state["Done"] | (in_frame & complete & (n_flush == flush)),
                   "invariant: Done after the flush")
         p.asserts(~state["Wait"] | (~in_frame & ~complete), "invariant: Wait outside a frame")
