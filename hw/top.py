@@ -344,39 +344,47 @@ class OrbTop(wiring.Component):
         # can not be at the start stage within two cycles (its band was decided
         # DECISION_MARGIN en-cycles before its start), so only the two oldest are compared.
         # So the stall reaches the input from a flip-flop, not through this logic.
+        # Each term is built for the three things that can happen now (no pop; a start, which
+        # takes the lowest free engine and reserves a beat; a drop) from registers alone, and
+        # the pop, the start and ``video.en`` only select, last: no comparison lies behind them.
         en_next = video.en
         pop = start | drop
-        take = [start & free[i] & (~free[:i].any() if i else 1) for i in range(cfg.engines)]
+        first = [free[i] & (~free[:i].any() if i else 1) for i in range(cfg.engines)]
         # The beats at the start stage and the one behind it in the next cycle.
         nsx, nsy = Mux(en, px, sx), Mux(en, py, sy)
         npx, npy = Mux(en, qx, px), Mux(en, qy, py)
-        h_rdy = Mux(pop, cells.n_rdy, cells.k_rdy)
-        h_x, h_y = Mux(pop, cells.n_x, head_x), Mux(pop, cells.n_y, head_y)
-        n_at = Signal(name="head_at_start_next")
-        n_before = Signal(name="head_before_start_next")
-        m.d.comb += [n_at.eq(h_rdy & (nsx == h_x) & (nsy == h_y)),
-                     n_before.eq(h_rdy & (npx == h_x) & (npy == h_y))]
-        busy_n = Signal(name="engines_busy_next2")
-        copying_n = Signal(name="engines_copying_next")
-        copying_nn = Signal(name="engines_copying_next2")
-        room_n = Signal(name="room_next")
-        m.d.comb += [
-            busy_n.eq(Cat(eng.busy_next2 | tk for eng, tk in zip(engines, take)).all()),
-            copying_n.eq(Cat(tk | (eng.capturing & ~(en & eng.last_column))
-                             for eng, tk in zip(engines, take)).all()),
-            copying_nn.eq(Cat(tk | (eng.capturing & ~eng.last_column & ~(en & eng.last_two))
-                              for eng, tk in zip(engines, take)).all()),
-            room_n.eq(Mux(start | frame_done, out.room_next_event, out.room_next)),
-        ]
+
+        def engines_next(taken):
+            """All engines busy, all copying and all copying a column on, in the next cycle,
+            with the lowest free engine taken now (``taken``) or none."""
+            tk = first if taken else [0] * cfg.engines
+            return (Cat(eng.busy_next2 | t for eng, t in zip(engines, tk)).all(),
+                    Cat(t | (eng.capturing & ~(en & eng.last_column))
+                        for eng, t in zip(engines, tk)).all(),
+                    Cat(t | (eng.capturing & ~eng.last_column & ~(en & eng.last_two))
+                        for eng, t in zip(engines, tk)).all())
+
+        def stall_case(name, rdy, hx, hy, taken, room):
+            busy_n, copying_n, copying_nn = engines_next(taken)
+            case = Signal(name=f"stall_next_{name}")
+            m.d.comb += case.eq(Mux(en_next,
+                                    rdy & (npx == hx) & (npy == hy)
+                                    & Mux(busy_n, ~copying_nn, ~room),
+                                    rdy & (nsx == hx) & (nsy == hy)
+                                    & Mux(busy_n, ~copying_n, ~room))
+                                | (video.ending_next & ~room))
+            return case
+
+        # No pop: a frame end now reserves a beat; a pop comes with ``en``, never with it.
+        room_hold = Mux(frame_done, out.room_next_event, out.room_next)
+        hold = stall_case("hold", cells.k_rdy, head_x, head_y, False, room_hold)
+        started = stall_case("start", cells.n_rdy, cells.n_x, cells.n_y, True,
+                             out.room_next_event)
+        dropped = stall_case("drop", cells.n_rdy, cells.n_x, cells.n_y, False, out.room_next)
         stall_next = Signal(name="stall_next")
         stall = Signal(name="stall")
-        m.d.comb += [
-            stall_next.eq(Mux(en_next,
-                              n_before & Mux(busy_n, ~copying_nn, ~room_n),
-                              n_at & Mux(busy_n, ~copying_n, ~room_n))
-                          | (video.ending_next & ~room_n)),
-            engine_stall.eq(stall),
-        ]
+        m.d.comb += [stall_next.eq(Mux(pop, Mux(start, started, dropped), hold)),
+                     engine_stall.eq(stall)]
         m.d.sync += stall.eq(stall_next)
 
         # -- orientation: tagged when the moments' disc is centred on the started keypoint -------
