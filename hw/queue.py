@@ -102,20 +102,25 @@ class BlockQueue(wiring.Component):
         latched = Signal(name="latched")              # a read's word is in the RAM's latch
         loaded = Signal(name="loaded")                # ... in the output register
         word = Signal(self._width, name="word")       # the output register
+        room = Signal(range(BUFFER + 1), name="room", init=BUFFER)
         m.d.comb += [
             self.w_rdy.eq(stored != n),
             write.eq(self.w_en & self.w_rdy),
             wr.en.eq(write), wr.addr.eq(produce), wr.data.eq(self.w_data),
-            # Read ahead while the small queue has room for this read and those in flight.
-            issue.eq((stored != 0) & (buf.level + latched + loaded < BUFFER)),
+            # Read ahead while the small queue has room for this read and those in flight:
+            # ``room`` counts it as a register (BUFFER less the small queue's words and the
+            # reads in flight), so the read needs no adder.
+            issue.eq((stored != 0) & (room != 0)),
             rd.en.eq(issue), rd.addr.eq(consume),
         ]
         with m.If(write):
             m.d.sync += produce.eq(_next(produce, n))
         with m.If(issue):
             m.d.sync += consume.eq(_next(consume, n))
+        taken = Signal(name="taken")
+        m.d.comb += taken.eq(buf.r_en & buf.r_rdy)
         m.d.sync += [stored.eq(stored + write - issue), latched.eq(issue), loaded.eq(latched),
-                     word.eq(rd.data)]
+                     word.eq(rd.data), room.eq(room - issue + taken)]
         m.d.comb += [
             buf.w_en.eq(loaded), buf.w_data.eq(word),
             self.r_data.eq(buf.r_data), self.r_rdy.eq(buf.r_rdy), buf.r_en.eq(self.r_en),
