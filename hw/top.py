@@ -7,9 +7,9 @@ and every stage finds its centre as a constant offset from it.
 
 The enable is a register (a copy per group of stages), and so is the beat: the input
 (``VideoIn``) decides in one cycle what the pipeline does in the next, from a ``stall`` that
-the engines and the output compute for the next cycle out of their next-state values. So
-no logic lies between a stage register and its enable, and ``s_axis.tready`` depends on
-registers only.
+is itself a register, loaded in the cycle before with the pipeline's condition for the cycle
+after next (the engines' and the output's, from what each becomes). So no logic lies between
+a stage register and its enable, and ``s_axis.tready`` depends on registers only.
 
 =========================  =======================================  ===================
 stage                      output at                                centre offset
