@@ -48,9 +48,9 @@ VERILATOR_CASES = {
     "free": ("defaults", ["camera", "astronaut"], 1.0, 1.0),
     "valid-gaps": ("defaults", ["coffee", "lattice"], 0.6, 1.0),
     "backpressure": ("defaults", ["lattice", "camera"], 1.0, 0.2),
-    # At 4 % ready a band of the lattice (the densest frame NMS allows) drains more slowly
-    # than the next band fills: the bank stall holds the input.
-    "both-bank-stall": ("defaults", ["lattice", "noise"], 0.7, 0.04),
+    # At 4 % ready the lattice's records (the densest frame NMS allows) leave more slowly
+    # than the engines describe them: the output queue's reservations hold the input.
+    "both-reserve-stall": ("defaults", ["lattice", "noise"], 0.7, 0.04),
     "rows": ("cells0", ["noise", "astronaut"], 0.9, 0.05),
 }
 
@@ -67,7 +67,7 @@ def test_verilator_cycles_equal_model(case):
         # ever busy at a start on these frames) no pixel of the first frame is refused.
         wide = cycles.simulate(_stream(config, names), config.replace(engines=32))
         assert not any(c for c in wide.stalls if c < config.width * config.height)
-    if case == "both-bank-stall":
+    if case == "both-reserve-stall":
         # Stalls beyond the flush cycles: the output's backpressure reached the input.
         assert len(want.stalls) > 2 * (cycles.pipeline_timing(config)["flush"] + 1) + 1000
 

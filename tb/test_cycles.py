@@ -42,7 +42,7 @@ DENSE = dict(cell_size=8, threshold_low=1, threshold_high=5)
     pytest.param(["camera"], {}, 0.6, 1.0, marks=pytest.mark.slow),     # tvalid gaps
     pytest.param(["noise"], {"band_capacity": 6, **DENSE}, 1.0, 0.2,    # backpressure
                  marks=pytest.mark.slow),
-    pytest.param(["noise", "dots"], DENSE, 0.7, 0.01,   # both; the bank stall holds the input
+    pytest.param(["noise", "dots"], DENSE, 0.7, 0.01,   # both; the reservations hold the input
                  marks=pytest.mark.slow),
     (["noise"], {"cell_size": 0, **{k: DENSE[k] for k in ("threshold_low", "threshold_high")}},
      0.9, 0.02),                                        # one-row bands
