@@ -1,9 +1,11 @@
-"""Mutants: copies of ``hw/cells.py``, ``hw/records.py`` and ``hw/video.py`` with one bug each,
-loaded in memory.
+"""Mutants: copies of ``hw/cells.py``, ``hw/queue.py``, ``hw/records.py`` and ``hw/video.py``
+with one bug each, loaded in memory.
 
 Each mutant replaces one exact piece of the source text and must make a given proof fail (not
 PASS), so that the proofs are seen to have teeth beyond their one deliberately false property.
-Nothing under ``hw/`` is written: the mutated text is compiled into a throwaway module.
+Nothing under ``hw/`` is written: the mutated text is compiled into a throwaway module, and the
+proof builds its class (``component``, by default the file's main component) in place of the
+real one.
 """
 
 import types
@@ -20,11 +22,12 @@ _HW = Path(__file__).resolve().parents[2] / "hw"
 @dataclass(frozen=True)
 class Mutant:
     name: str
-    file: str          # "cells", "records" or "video"
+    file: str          # "cells", "queue", "records" or "video"
     old: str
     new: str
     proof: str         # the proof that must not pass
     bug: str
+    component: str = ""    # the class the proof builds (default: the file's, _TARGETS)
 
 
 MUTANTS = [
@@ -45,19 +48,48 @@ MUTANTS = [
     Mutant("decide_on_last_row", "cells", "decided.eq((self.c_row > band_last)",
            "decided.eq((self.c_row >= band_last)", "cells_queue",
            "a band is decided while the candidate stage is still on its last row"),
-    Mutant("decide_at_once", "cells", "take.eq(kq.r_rdy & decided & (~d_valid | leave))",
-           "take.eq(kq.r_rdy & (~d_valid | leave))", "cells_queue",
-           "the decision takes a keypoint without waiting for its band"),
-    Mutant("decision_overwritten", "cells", "take.eq(kq.r_rdy & decided & (~d_valid | leave))",
-           "take.eq(kq.r_rdy & decided)", "cells_queue",
-           "a keypoint is taken into the decision register while a survivor waits there"),
+    Mutant("decide_at_once", "cells",
+           "leave.eq(d_valid & decided & (~survive | kh.w_rdy)),\n"
+           "            kh.w_en.eq(d_valid & decided & survive),",
+           "leave.eq(d_valid & (~survive | kh.w_rdy)),\n"
+           "            kh.w_en.eq(d_valid & survive),", "cells_queue",
+           "the decision register does not wait for its keypoint's band"),
+    Mutant("decided_on_queue_head", "cells", "band_last.eq(d_y | (c.band_rows - 1))",
+           "band_last.eq(unpack(kq.r_data)[1] | (c.band_rows - 1))", "cells_queue",
+           "the decision register waits for the band of the queue's oldest keypoint, not its own"),
+    Mutant("decision_overwritten", "cells", "take.eq(kq.r_rdy & (~d_valid | leave))",
+           "take.eq(kq.r_rdy)", "cells_queue",
+           "a keypoint is taken into the decision register while another waits there"),
     Mutant("weak_always_survives", "cells",
            "survive.eq(d_strong | ~flags[bank_of(d_y)].bit_select(cell_of(d_x), 1))",
            "survive.eq(1)", "cells_queue",
            "the decision keeps weak keypoints in a cell with a strong one"),
+    Mutant("head_write_after_pop", "cells",
+           "free_before = ~stay & (Const(1) if k == 0 else Mux(pop, held[k], held[k - 1]))",
+           "free_before = ~stay & (Const(1) if k == 0 else held[k - 1])", "head_queue",
+           "a word written into the head queue as it is popped also takes the place after the "
+           "first free one", component="_HeadQueue"),
+    Mutant("head_no_shift", "cells",
+           "keep = Mux(pop, words[k + 1] if k < 2 else words[k], words[k])",
+           "keep = words[k]", "cells_queue",
+           "the head queue's words do not move up after a pop"),
+    Mutant("head_next_third", "cells", "self.n_data.eq(words[1])", "self.n_data.eq(words[2])",
+           "cells_queue", "n_* is the head queue's third word, not its second"),
+    Mutant("queue_flight_uncounted", "queue",
+           "issue.eq((stored != 0) & (buf.level + latched + loaded < BUFFER))",
+           "issue.eq((stored != 0) & (buf.level + loaded < BUFFER))", "block_queue",
+           "the RAM is read ahead without counting the read in its latch: the small queue "
+           "overflows"),
+    Mutant("queue_level_short", "queue", "self.level.eq(stored + latched + loaded + buf.level)",
+           "self.level.eq(stored + loaded + buf.level)", "block_queue",
+           "the level leaves out the word in the RAM's latch"),
     Mutant("room_one_more", "records", "self.room.eq(used <= depth - 2)",
            "self.room.eq(used <= depth - 1)", "records_reserve",
            "room counts the beat of this cycle's start as free"),
+    Mutant("room_next_event_late", "records",
+           "self.room_next_event.eq(used + 1 <= depth - 2 + read_d)",
+           "self.room_next_event.eq(used <= depth - 2 + read_d)", "records_reserve",
+           "the room predicted after a start or frame end leaves out that event's beat"),
     Mutant("footer_before_records", "records",
            "write_footer.eq(pending & (outstanding == 0) & ~self.w_valid & ~self.frame_done)",
            "write_footer.eq(pending & ~self.w_valid & ~self.frame_done)", "records_reserve",
@@ -81,6 +113,10 @@ MUTANTS = [
            "                with m.If(~self.stall):\n                    advance()\n",
            "                with m.If(~self.stall):\n                    set_x(x + 1, x)\n",
            "video_flush_rows", "the flush does not wrap to the next row below the frame"),
+    Mutant("ending_next_ignores_stall", "video",
+           "m.d.comb += [self.ending.eq(1), self.ending_next.eq(self.stall)]",
+           "m.d.comb += [self.ending.eq(1), self.ending_next.eq(1)]", "video",
+           "ending_next stays high in the cycle in which the frame ends"),
     Mutant("errors_cleared_at_sof", "video", "m.d.sync += discard.eq(0)\n",
            "m.d.sync += [discard.eq(0), self.errors.eq(0)]\n", "video",
            "bit 2 of beats dropped before a start of frame is lost at that start of frame"),
@@ -93,8 +129,9 @@ MUTANTS = [
            "video", "a held start of frame takes the thresholds of the cycle it begins in"),
 ]
 
-#: The component class of each mutated file, and the proof module that builds it.
-_TARGETS = {"cells": ("Cells", cells), "records": ("Records", records), "video": ("VideoIn", video)}
+#: The main component class of each mutated file, and the proof module that builds it.
+_TARGETS = {"cells": ("Cells", cells), "queue": ("BlockQueue", cells),
+            "records": ("Records", records), "video": ("VideoIn", video)}
 
 
 def load(mutant):
@@ -107,14 +144,15 @@ def load(mutant):
     module.__package__ = "orbacc.hw"
     module.__file__ = str(path)
     exec(compile(text.replace(mutant.old, mutant.new), str(path), "exec"), module.__dict__)
-    return getattr(module, _TARGETS[mutant.file][0])
+    return getattr(module, mutant.component or _TARGETS[mutant.file][0])
 
 
 class patched:
     """Context manager: the proofs build ``mutant`` instead of the real component."""
 
     def __init__(self, mutant, cls):
-        self._attr, self._target = _TARGETS[mutant.file]
+        default, self._target = _TARGETS[mutant.file]
+        self._attr = mutant.component or default
         self._cls = cls
 
     def __enter__(self):

@@ -45,30 +45,53 @@ class Proof:
     false_name: str = ""   # for expect == "FAIL": the property that must be the one failing
 
 
+def _head_wait(name):
+    return name.startswith("head: the next survivor reaches it")
+
+
 PROOFS = [
     Proof("cells_queue", lambda: cells.CellsQueue(), "prove", 2, "PASS",
           "Cells under the top's contract, against a model of the cell rule: kept exactly as the "
           "rule keeps (<= band_depth per band), every candidate counted, admitted = kept + "
-          "overflow; the head (k_*) is always the next survivor in the order kept, its band "
-          "decided, and gets there within 5 cycles of the decision; the flag read at the "
-          "decision is final; the keypoint queue never written when full; empty at frame_done "
-          "(k-induction, unbounded; assumes the FIFO contract of its two FIFOs, see fifo_queue "
-          "and fifo_head)"),
+          "overflow; the head (k_*) is always the next survivor in the order kept and n_* the "
+          "one after it, their bands decided, and the next survivor gets to the head within "
+          f"{cells.WAIT} cycles of the decision; a keypoint leaves the decision register only "
+          "once its band is decided, and the flag it reads is the model's; the keypoint queue "
+          "never written when full; empty at frame_done (k-induction, unbounded; the head "
+          "queue's words proved, the keypoint queue's order assumed: see block_queue)"),
     Proof("cells_queue_false", lambda: cells.CellsQueue(false_property=True), "bmc", 8, "FAIL",
           "deliberately false: no keypoint is discarded at the decision",
           "FALSE: no keypoint is discarded at the decision"),
+    Proof("cells_queue_wait_short",
+          lambda: cells.CellsQueue(wait=cells.WAIT - 1, select=_head_wait), "bmc", 9, "FAIL",
+          f"the bound is tight: a bound of {cells.WAIT - 1} cycles fails (BMC of that property "
+          "alone)",
+          f"head: the next survivor reaches it within {cells.WAIT - 1} cycles of its band's "
+          "decision"),
     Proof("cells_queue_cover", lambda: cells.CellsQueue(), "cover", 20, "PASS",
-          "reachability: a band overflowing, a weak keypoint discarded at the decision, a weak "
-          "survivor at the head, a survivor waiting for a full head, a frame end after its "
-          "survivors were popped, a band's first candidate clearing its bank"),
-    Proof("fifo_queue", lambda: cells.FifoContract("queue"), "bmc", 15, "PASS",
-          "the keypoint queue's FIFO (SyncFIFOBuffered, 21 bits, depth 5) alone, inputs free: "
-          "level counts the entries, r_data is the oldest (BMC)"),
-    Proof("fifo_head", lambda: cells.FifoContract("head"), "bmc", 10, "PASS",
-          "the head FIFO (SyncFIFOBuffered, 21 bits, depth 3) alone, inputs free: level counts "
-          "the entries, r_data is the oldest (BMC)"),
-    Proof("fifo_false", lambda: cells.FifoContract("head", false_property=True), "bmc", 10,
-          "FAIL", "deliberately false: the FIFO reads zeros", "FALSE: the FIFO reads zeros"),
+          "reachability: a band overflowing, a keypoint waiting in the decision register for "
+          "its band with another behind it, a weak keypoint discarded at the decision, a weak "
+          "survivor at the head, two survivors at the head, a survivor waiting for a full head, "
+          "a survivor into the head as it is popped, a survivor reaching the head after "
+          f"{cells.WAIT} cycles, a frame end after its survivors were popped, a band's first "
+          "candidate clearing its bank"),
+    Proof("block_queue", lambda: cells.BlockQueueProof(), "prove", 2, "PASS",
+          "the keypoint queue (BlockQueue, 21 bits, depth 12) alone, inputs free: level counts "
+          "the words, r_data is the oldest, w_rdy while the RAM has room: at most depth - 2 "
+          "words, writable below depth - 3; the small queue never written when full "
+          "(k-induction, unbounded; the memories' words read through added read ports)"),
+    Proof("block_queue_false", lambda: cells.BlockQueueProof(false_property=True), "bmc", 8,
+          "FAIL", "deliberately false: the queue reads zeros", "FALSE: the queue reads zeros"),
+    Proof("block_queue_cover", lambda: cells.BlockQueueProof(), "cover", 12, "PASS",
+          "reachability: the queue full (depth - 2 words), not writable with depth - 3 words"),
+    Proof("head_queue", lambda: cells.HeadQueueProof(), "prove", 2, "PASS",
+          "the head queue (_HeadQueue, 21 bits) alone, inputs free: level counts the words, "
+          "w_rdy below 3, r_data the oldest from the cycle after its write, n_data the second "
+          "oldest (k-induction, unbounded)"),
+    Proof("head_queue_cover", lambda: cells.HeadQueueProof(), "cover", 6, "PASS",
+          "reachability: a write and a pop with two words, the head queue full"),
+    Proof("head_queue_false", lambda: cells.HeadQueueProof(false_property=True), "bmc", 4,
+          "FAIL", "deliberately false: the queue reads zeros", "FALSE: the queue reads zeros"),
     Proof("records_axis", lambda: records.RecordsAxis(), "prove", 2, "PASS",
           "Records m_axis: AXI4-Stream source rules; all inputs free (k-induction, unbounded)"),
     Proof("records_axis_cover", lambda: records.RecordsAxis(), "cover", 6, "PASS",

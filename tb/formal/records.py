@@ -17,7 +17,9 @@ Wrappers around one ``Records`` for :data:`CONFIG` (one engine, so that the outp
   of the keypoints started in its frame and comes before any record of the next frame; it
   carries the frame's ``candidates``, ``overflow`` and ``errors`` (as they were at
   ``frame_done``), the keypoints dropped in the frame, and the records and strong records
-  written since the footer before (the weak ones the difference).
+  written since the footer before (the weak ones the difference); ``room_next`` and
+  ``room_next_event`` are the next cycle's ``room`` without and with a start or frame end
+  in this one (the top's stall, a register, is computed from them a cycle ahead).
 
 Contract assumed by :class:`RecordsReserve` (what ``OrbTop`` provides):
 
@@ -36,7 +38,7 @@ Contract assumed by :class:`RecordsReserve` (what ``OrbTop`` provides):
 Internal signals are read by name through :class:`flow.Probe` (no change to the design).
 """
 
-from amaranth.hdl import Elaboratable, Module, Signal
+from amaranth.hdl import Elaboratable, Module, Mux, Signal
 
 from orbacc.hw.records import Records
 from orbacc.model import records
@@ -171,6 +173,12 @@ class RecordsReserve(_RecordsProof):
         p.asserts(used <= depth, "reservations: at most the queue's depth")
         p.asserts(~prev_room | (used <= depth - 1),
                   "reservations: one beat left for a start or frame end after a cycle with room")
+        # What the top's stall, computed a cycle ahead, reads in place of room.
+        predicted = Signal(name="env_prev_room_predicted", init=1)
+        m.d.sync += predicted.eq(Mux(reserve, dut.room_next_event, dut.room_next))
+        p.asserts(dut.room == predicted,
+                  "room_next, room_next_event: the next cycle's room, without and with a start "
+                  "or frame end in this one")
 
         # -- records: each one written as it comes ----------------------------------------------
         w_beat, w_last = out.w_data[:records.BEAT_BITS], out.w_data[records.BEAT_BITS]

@@ -67,7 +67,8 @@ class VideoProof(Elaboratable):
                             ("errors", dut.errors), ("frame_done", dut.frame_done),
                             ("sof", dut.sof), ("threshold_high", dut.threshold_high),
                             ("threshold_low", dut.threshold_low), ("t_high", dut.t_high),
-                            ("t_low", dut.t_low), ("held", held), ("held_pixel", held_pixel)]:
+                            ("t_low", dut.t_low), ("held", held), ("held_pixel", held_pixel),
+                            ("ending_next", dut.ending_next)]:
             prev[name] = Signal.like(value, name=f"prev_{name}")
             m.d.sync += prev[name].eq(value)
         dropped = prev["beat"] & ~prev["en"]                 # a beat last cycle that was no pixel
@@ -76,6 +77,8 @@ class VideoProof(Elaboratable):
         p.asserts(~dut.stall | (~axis.tready & ~dut.en & ~dut.frame_done),
                   "stall: no tready, no en, no frame_done")
         p.asserts(~dut.frame_done | (~dut.en & ~axis.tready), "frame_done: no en, no beat")
+        p.asserts(dut.ending == state["Done"], "ending: the flush is over, frame_done waits")
+        p.asserts(dut.ending == prev["ending_next"], "ending_next: the next cycle's ending")
 
         # -- every en is a beat's pixel, a padding zero, a flush step or the held start ---------
         p.asserts(~(dut.en & beat) | (dut.pixel == axis.tdata),
