@@ -19,8 +19,12 @@ cycle      a word written in cycle 0 into an empty queue
 5          ``r_rdy`` (the small queue is an ``amaranth.lib.fifo.SyncFIFOBuffered``)
 =========  ====================================================================================
 
-``level`` counts every word held (RAM, reads in flight, small queue); ``w_rdy`` is low when the
-RAM is full, so the queue holds ``depth`` words.
+``level`` counts every word held (RAM, reads in flight, small queue), and ``w_rdy`` is exactly
+``level < depth``, so the queue holds ``depth`` of them: the reads in flight and the small
+queue ``BUFFER`` at most (a read ahead is issued only into room of the small queue), the RAM
+the rest. The RAM has one slot more than the ``depth - BUFFER`` it can hold, so that a write
+never goes to the address read in the same cycle (block RAMs leave that word undefined on
+some ports).
 """
 
 from amaranth.hdl import Module, Mux, Signal
@@ -45,8 +49,8 @@ def _next(pointer, n):
 #: ``orbacc.model.timing``.
 BUFFER = model_timing.QUEUE_BUFFER
 READ_STAGES = model_timing.QUEUE_READ_STAGES
-#: The least depth: two words in the RAM, the reads in flight and the small queue.
-MIN_DEPTH = 2 + READ_STAGES + BUFFER
+#: The least depth: two words in the RAM and the small queue (with the reads in flight).
+MIN_DEPTH = 2 + BUFFER
 
 
 class BlockQueue(wiring.Component):
@@ -89,7 +93,7 @@ class BlockQueue(wiring.Component):
 
     def elaborate(self, platform):
         m = Module()
-        n = self._depth - READ_STAGES - BUFFER           # words in the RAM
+        n = self._depth - BUFFER + 1                     # slots of the RAM
         m.submodules.storage = mem = Memory(shape=self._width, depth=n, init=[])
         wr, rd = mem.write_port(), mem.read_port(transparent_for=())
         m.submodules.buffer = buf = SyncFIFOBuffered(width=self._width, depth=BUFFER)
@@ -104,7 +108,7 @@ class BlockQueue(wiring.Component):
         word = Signal(self._width, name="word")       # the output register
         room = Signal(range(BUFFER + 1), name="room", init=BUFFER)
         m.d.comb += [
-            self.w_rdy.eq(stored != n),
+            self.w_rdy.eq(stored + BUFFER - room < self._depth),
             write.eq(self.w_en & self.w_rdy),
             wr.en.eq(write), wr.addr.eq(produce), wr.data.eq(self.w_data),
             # Read ahead while the small queue has room for this read and those in flight:

@@ -229,7 +229,7 @@ class _BlockQueue:
     BUFFER, READ_STAGES = timing.QUEUE_BUFFER, timing.QUEUE_READ_STAGES
 
     def __init__(self, depth):
-        self.size = depth - self.READ_STAGES - self.BUFFER
+        self.depth = depth
         self.storage = collections.deque()
         self.latched = self.loaded = None
         self.buf = _Fifo(self.BUFFER)
@@ -245,9 +245,9 @@ class _BlockQueue:
 
     def step(self, w_en, data, r_en):
         """One clock edge; return the value read (or None)."""
-        write = w_en and len(self.storage) != self.size
         inflight = (self.latched is not None) + (self.loaded is not None)
         issue = bool(self.storage) and self.buf.level + inflight < self.BUFFER
+        write = w_en and self.level < self.depth
         read = self.buf.step(self.loaded is not None, self.loaded, r_en)
         self.loaded = self.latched
         self.latched = self.storage.popleft() if issue else None

@@ -56,11 +56,13 @@ START_OFFSET = _brief.REACH - 3
 #: Rows and columns from the beat at the BRIEF input to the description centre: the pattern's
 #: reach plus the blur's radius.
 DESCRIPTION_OFFSET = _brief.REACH + 3
-#: En-cycles the cell decision of a band must precede the start of its first keypoint: the
-#: decision stage of ``hw/cells.py`` takes a decided keypoint from the queue, looks its cell up
-#: and writes the survivor into the head queue, which the engines' stall reads a cycle before
-#: the start (four clock cycles, at least as many as en-cycles), with room to spare.
-DECISION_MARGIN = 8
+#: En-cycles the cell decision of a band must precede the start of its first keypoint. After
+#: the decision a survivor reaches the head queue of ``hw/cells.py`` within 6 clock cycles
+#: (proved in ``tb/formal/cells.py``, tight for a keypoint queued in the cycle before its
+#: band's decision, which the core's timing does not even allow), and the top's registered
+#: stall compares the head queue's two oldest keypoints with the start stage 2 cycles before
+#: a start; a clock cycle lasts at least as long as an en-cycle. 12 leaves 4 to spare.
+DECISION_MARGIN = 12
 #: The keypoint queue in block RAM (``hw/queue.py``): clock cycles from a read of the RAM to
 #: the word in the small queue of flip-flops after it (the RAM's latch, its output register),
 #: and the words that small queue holds.

@@ -30,7 +30,7 @@ def test_queue_against_deque(depth, w_duty, r_duty):
             wrote = w and ctx.get(dut.w_rdy)
             full_seen |= not ctx.get(dut.w_rdy)
             if not ctx.get(dut.w_rdy):
-                assert len(want) >= depth - READ_STAGES - BUFFER
+                assert len(want) == depth          # refused only when full
             if r and ctx.get(dut.r_rdy):
                 taken.append(ctx.get(dut.r_data))
                 assert taken[-1] == want.popleft()

@@ -265,7 +265,7 @@ def test_manifest(folders):
     # (SyncFIFOBuffered's output register).
     from orbacc.model import timing as model_timing
     assert by_path["cam_top.cells.queue.storage"]["depth"] == (
-        config.keypoint_queue_depth - 4 - model_timing.QUEUE_READ_STAGES - model_timing.QUEUE_BUFFER)
+        config.keypoint_queue_depth - 4 - model_timing.QUEUE_BUFFER)
     assert by_path["cam_top.records.out.storage"]["depth"] == config.output_queue_depth - 1
     assert all(m["bits"] == m["width"] * m["depth"] for m in macro["memories"])
     assert macro["memory_bits"] == sum(m["bits"] for m in macro["memories"])

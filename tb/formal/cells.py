@@ -106,7 +106,7 @@ class _Stages:
     def __init__(self, queue, probe):
         """``probe``: the :class:`flow.Probe` of the queue's own body."""
         self.queue = queue
-        self.ram_depth = queue.depth - READ_STAGES - BUFFER
+        self.ram_depth = queue.depth - BUFFER + 1
         self.buffer = probe.submodule("buffer")
         self.inner = probe.subprobe("buffer")["inner_level"]
         self.ready = self.buffer.r_rdy
@@ -137,6 +137,8 @@ def block_queue_invariants(p, probe, name):
     s = _Stages(queue, qp)
     p.asserts(s.flight <= BUFFER,
               f"invariant: {name}: the small queue has room for the reads in flight")
+    p.asserts(qp["room"] == BUFFER - s.flight,
+              f"invariant: {name}: room counts the small queue's free words")
     p.asserts(~s.loaded | s.buffer.w_rdy, f"{name}: the small queue is never written when full")
     p.asserts(s.stored <= s.ram_depth, f"invariant: {name}: the RAM holds at most its depth")
     p.asserts((s.stored <= 1) | (s.flight >= BUFFER - 1),
@@ -500,8 +502,8 @@ class BlockQueueProof(Elaboratable):
     Against a model queue of the whole words kept from its ports: ``level`` counts the words
     written and not read, ``r_rdy`` only with a word, and whenever ``r_rdy``, ``r_data`` is the
     oldest word (what :class:`CellsQueue` assumes of it); ``w_rdy`` exactly while the RAM has
-    room, so that the queue holds at most ``depth - READ_STAGES`` words and takes a write
-    whenever it holds fewer than ``depth - READ_STAGES - 1``; the small queue is never written
+    room, exactly while it holds fewer than ``depth`` words (its capacity is its depth), and its
+    RAM is never full (no write goes where a read is); the small queue is never written
     when full. The invariants place every word: in the small queue's memory from its
     read pointer, in the output register, in the RAM's read latch, in the RAM from its read
     pointer (the memories' words are read through :meth:`flow.Probe.memory_words`).
@@ -539,15 +541,16 @@ class BlockQueueProof(Elaboratable):
         p.asserts(q.level == mq.level, "queue: level counts the words written and not read")
         p.asserts(~q.r_rdy | (mq.level != 0), "queue: r_rdy only with a word")
         p.asserts(~q.r_rdy | (q.r_data == mq.entry(0)), "queue: r_data is the oldest word")
-        p.asserts(q.w_rdy == (s.stored != n), "queue: w_rdy while the RAM has room")
-        p.asserts(q.level <= self.depth - READ_STAGES,
-                  f"queue: at most depth - {READ_STAGES} words")
-        p.asserts(q.w_rdy | (q.level >= self.depth - READ_STAGES - 1),
-                  f"queue: writable while it holds fewer than depth - {READ_STAGES + 1} words")
+        p.asserts(s.stored < n, "queue: the RAM is never full, so no write goes where a read is")
+        p.asserts(q.level <= self.depth, "queue: at most depth words")
+        p.asserts(q.w_rdy == (q.level < self.depth),
+                  "queue: writable exactly while it holds fewer than depth words")
         p.asserts(~s.loaded | s.buffer.w_rdy, "queue: the small queue is never written when full")
         # -- invariants: the counters ------------------------------------------------------------
         p.asserts(q.level == s.stored + s.flight, "invariant: level counts every word")
         p.asserts(s.flight <= BUFFER, "invariant: the small queue has room for the reads in flight")
+        p.asserts(probe["room"] == BUFFER - s.flight,
+                  "invariant: room counts the small queue's free words")
         p.asserts((s.stored <= n) & (produce < n) & (consume < n)
                   & (produce == wrap(consume + s.stored, n)),
                   "invariant: the RAM's pointers are its count apart")
@@ -574,9 +577,8 @@ class BlockQueueProof(Elaboratable):
             p.asserts(~(j < s.stored) | (ram[wrap(consume + j, n)] == entry[s.flight + j]),
                       "invariant: the RAM holds the words after those out of it, from its read "
                       "pointer")
-        p.covers(q.level == self.depth - READ_STAGES, "queue full (depth - 2 words)")
-        p.covers(~q.w_rdy & (q.level == self.depth - READ_STAGES - 1),
-                 "queue not writable with depth - 3 words")
+        p.covers(q.level == self.depth, "queue full (depth words)")
+        p.covers(q.w_en & q.w_rdy & (s.stored == n - 1), "a write with the RAM holding depth - BUFFER words")
         if self.false_property:
             p.asserts(~q.r_rdy | (q.r_data == 0), "FALSE: the queue reads zeros")
         self.names = p.names

@@ -76,10 +76,12 @@ MUTANTS = [
     Mutant("head_next_third", "cells", "self.n_data.eq(words[1])", "self.n_data.eq(words[2])",
            "cells_queue", "n_* is the head queue's third word, not its second"),
     Mutant("queue_flight_uncounted", "queue",
-           "issue.eq((stored != 0) & (buf.level + latched + loaded < BUFFER))",
-           "issue.eq((stored != 0) & (buf.level + loaded < BUFFER))", "block_queue",
-           "the RAM is read ahead without counting the read in its latch: the small queue "
+           "room.eq(room - issue + taken)", "room.eq(room + taken)", "block_queue",
+           "the RAM is read ahead without counting the reads in flight: the small queue "
            "overflows"),
+    Mutant("queue_ram_full", "queue", "n = self._depth - BUFFER + 1",
+           "n = self._depth - BUFFER", "block_queue",
+           "the RAM without its spare slot: a write goes to the address read in the same cycle"),
     Mutant("queue_level_short", "queue", "self.level.eq(stored + latched + loaded + buf.level)",
            "self.level.eq(stored + loaded + buf.level)", "block_queue",
            "the level leaves out the word in the RAM's latch"),

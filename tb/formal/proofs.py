@@ -82,8 +82,9 @@ PROOFS = [
           "(k-induction, unbounded; the memories' words read through added read ports)"),
     Proof("block_queue_false", lambda: cells.BlockQueueProof(false_property=True), "bmc", 8,
           "FAIL", "deliberately false: the queue reads zeros", "FALSE: the queue reads zeros"),
-    Proof("block_queue_cover", lambda: cells.BlockQueueProof(), "cover", 12, "PASS",
-          "reachability: the queue full (depth - 2 words), not writable with depth - 3 words"),
+    Proof("block_queue_cover", lambda: cells.BlockQueueProof(), "cover", 18, "PASS",
+          "reachability: the queue full (depth words), a write with the RAM holding "
+          "depth - BUFFER words"),
     Proof("head_queue", lambda: cells.HeadQueueProof(), "prove", 2, "PASS",
           "the head queue (_HeadQueue, 21 bits) alone, inputs free: level counts the words, "
           "w_rdy below 3, r_data the oldest from the cycle after its write, n_data the second "
