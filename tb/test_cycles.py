@@ -61,11 +61,12 @@ def test_cycles_match_rtl(frames, changes, valid_duty, ready_duty):
 
 
 def test_cycles_match_rtl_when_starts_wait_and_the_output_is_full():
-    """Bands of 32 rows: every start waits 15 rows for its band's decision, the last ones into
-    the flush; two engines, and a sink that takes nothing for 7,000 cycles, so that the
+    """Bands of 32 rows: every start waits 16 rows for its band's decision (a border of 21
+    leaves the start stage less than DECISION_MARGIN behind the decision at 15), the last ones
+    into the flush; two engines, and a sink that takes nothing for 7,000 cycles, so that the
     engines and the output queue's reservations both hold the input (the queue fills)."""
     config = OrbConfig(**{**BASE, **DENSE, "cell_size": 32, "engines": 2})
-    assert timing(config)["start_rows"] == 15
+    assert timing(config)["start_rows"] == 16
     beats = [b for name in ("camera", "noise") for b in video.beats_of(FRAMES[name])]
     valid, ready = cycles.duty(0.8, 11), cycles.Sequence([0] * 7000)
     model = cycles.simulate(beats, config, valid, ready)

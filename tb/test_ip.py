@@ -260,12 +260,12 @@ def test_manifest(folders):
     by_path = {m["path"]: m for m in macro["memories"]}
     assert by_path["cam_top.raw_lines.mem"]["width"] % 8 == 0           # rows of 8-bit pixels
     assert by_path["cam_top.raw_lines.mem"]["depth"] == config.width
-    # The keypoint queue's block RAM holds all but the decision register, the head queue, the
-    # reads in flight and the words after them; the output queue's a word short of its depth
-    # (SyncFIFOBuffered's output register).
+    # The keypoint queue's block RAM holds all but the decision register, the head queue and
+    # the words after the RAM, with a slot to spare; the output queue's is a word short of its
+    # depth (SyncFIFOBuffered's output register).
     from orbacc.model import timing as model_timing
     assert by_path["cam_top.cells.queue.storage"]["depth"] == (
-        config.keypoint_queue_depth - 4 - model_timing.QUEUE_BUFFER)
+        config.keypoint_queue_depth - 4 - model_timing.QUEUE_BUFFER + 1)
     assert by_path["cam_top.records.out.storage"]["depth"] == config.output_queue_depth - 1
     assert all(m["bits"] == m["width"] * m["depth"] for m in macro["memories"])
     assert macro["memory_bits"] == sum(m["bits"] for m in macro["memories"])
