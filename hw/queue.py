@@ -108,7 +108,7 @@ class BlockQueue(wiring.Component):
         word = Signal(self._width, name="word")       # the output register
         room = Signal(range(BUFFER + 1), name="room", init=BUFFER)
         m.d.comb += [
-            self.w_rdy.eq(stored + BUFFER - room < self._depth),
+            self.w_rdy.eq(self.level < self._depth),
             write.eq(self.w_en & self.w_rdy),
             wr.en.eq(write), wr.addr.eq(produce), wr.data.eq(self.w_data),
             # Read ahead while the small queue has room for this read and those in flight:
@@ -128,6 +128,7 @@ class BlockQueue(wiring.Component):
         m.d.comb += [
             buf.w_en.eq(loaded), buf.w_data.eq(word),
             self.r_data.eq(buf.r_data), self.r_rdy.eq(buf.r_rdy), buf.r_en.eq(self.r_en),
-            self.level.eq(stored + latched + loaded + buf.level),
+            # The words out of the RAM are those the small queue has no room for.
+            self.level.eq(stored + BUFFER - room),
         ]
         return m

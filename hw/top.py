@@ -290,22 +290,16 @@ class OrbTop(wiring.Component):
         # -- descriptor engines -----------------------------------------------------------------
         # A surviving keypoint starts when the blurred column 18 left of it reaches the engines:
         # the beat at start_stage is then START_OFFSET columns left of it and 21 + start_rows
-        # rows below. The first free engine takes it.
-        # The beat at the start stage in the next cycle is the one before it now if the pipeline
-        # advances (``en``); both are compared with the queue's head, whose next value is the
-        # same whenever it matters: a pop in this cycle comes with a start or a drop in this
-        # beat, and the next keypoint of the queue can not start in the next beat (NMS keeps
-        # no two neighbours), nor can a keypoint reach an empty head as its start beat passes
-        # (its band is decided DECISION_MARGIN en-cycles before, orbacc.model.timing).
+        # rows below. The first free engine takes it. A keypoint can not reach an empty head
+        # as its start beat passes: its band is decided DECISION_MARGIN en-cycles before
+        # (orbacc.model.timing).
         S = t["start_stage"]
         (sx, sy), (px, py), (qx, qy) = centres(S, -START_OFFSET, desc_rows,
                                                ["start_centre", "prestart_centre",
                                                 "preprestart_centre"])
         match = Signal(name="start_match")
         at_start = Signal(name="head_at_start")
-        before_start = Signal(name="head_before_start")
         m.d.comb += [at_start.eq((sx == head_x) & (sy == head_y)),
-                     before_start.eq((px == head_x) & (py == head_y)),
                      match.eq(cells.k_rdy & at_start)]
         # Engines in pairs share one rotation table: a ROM with a read port for each of them
         # (block RAMs have two), half the table memories of a table per engine.

@@ -226,7 +226,7 @@ class _Fifo:
 class _BlockQueue:
     """``hw/queue.py``'s ``BlockQueue``: the RAM, two read stages and a small ``_Fifo``."""
 
-    BUFFER, READ_STAGES = timing.QUEUE_BUFFER, timing.QUEUE_READ_STAGES
+    BUFFER = timing.QUEUE_BUFFER
 
     def __init__(self, depth):
         self.depth = depth
