@@ -274,8 +274,11 @@ class Cells(wiring.Component):
                      self.n_rdy.eq(kh.n_rdy), self.n_x.eq(n_x), self.n_y.eq(n_y),
                      kh.r_en.eq(self.k_pop)]
 
+        # The peak follows the level a cycle late, from a register: the sum and the comparison
+        # in one cycle were the filter's longest path on ECP5 (and the peak is read only once
+        # the queue has long been empty).
         level = Signal.like(self.peak_queue, name="queue_level")
-        m.d.comb += level.eq(kq.level + d_valid + kh.level)
+        m.d.sync += level.eq(kq.level + d_valid + kh.level)
         with m.If(level > self.peak_queue):
             m.d.sync += self.peak_queue.eq(level)
         return m

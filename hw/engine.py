@@ -428,9 +428,17 @@ class BriefEngine(wiring.Component):
         # busy, as a register: high from a take until the evaluation issues _FREE_STEP (while
         # capturing, pending or evaluating before that step), so take depends on no logic.
         take = self.start & self.col_valid & ~self.busy
+        # freeing: the evaluation issues step _FREE_STEP - 1 in this cycle (busy falls next);
+        # freeing_next: it issues _FREE_STEP - 2. Registers, loaded a cycle ahead (the step
+        # advances in every active cycle), so that busy_next and busy_next2, which the pool's
+        # registered stall reads, compare nothing.
+        freeing = Signal()
+        freeing_next = Signal()
+        m.d.sync += [freeing.eq(active & (step == self._FREE_STEP - 2)),
+                     freeing_next.eq(active & (step == self._FREE_STEP - 3))]
         with m.If(take):
             m.d.sync += self.busy.eq(1)
-        with m.Elif(active & (step == self._FREE_STEP - 1)):
+        with m.Elif(freeing):
             m.d.sync += self.busy.eq(0)
         # The ring is written in every cycle, at the write pointer, which moves on only with a
         # captured column: a cycle without a column, or without a capture, writes the slot that
@@ -580,11 +588,9 @@ class BriefEngine(wiring.Component):
             m.d.sync += self.o_bin.eq(ev_bin)
         # What busy and capturing become unless a start is taken in this cycle.
         m.d.comb += [
-            self.busy_next.eq(self.busy & ~(active & (step == self._FREE_STEP - 1))),
+            self.busy_next.eq(self.busy & ~freeing),
             self.last_column.eq(capturing & (left == 1)),
-            # step advances in every active cycle, and the evaluation is active past it.
-            self.busy_next2.eq(self.busy & ~(active & ((step == self._FREE_STEP - 1)
-                                                       | (step == self._FREE_STEP - 2)))),
+            self.busy_next2.eq(self.busy & ~(freeing | freeing_next)),
             self.last_two.eq(capturing & (left == 2)),
         ]
         return m

@@ -297,10 +297,11 @@ class OrbTop(wiring.Component):
         (sx, sy), (px, py), (qx, qy) = centres(S, -START_OFFSET, desc_rows,
                                                ["start_centre", "prestart_centre",
                                                 "preprestart_centre"])
+        # match: the head is the keypoint of the start stage's beat. A register, loaded with
+        # what it will be in the next cycle (below, once the pop is known), so that the start
+        # that every engine, the records and the queues take compares nothing: the comparison
+        # behind it was the full core's longest path on ECP5.
         match = Signal(name="start_match")
-        at_start = Signal(name="head_at_start")
-        m.d.comb += [at_start.eq((sx == head_x) & (sy == head_y)),
-                     match.eq(cells.k_rdy & at_start)]
         # Engines in pairs share one rotation table: a ROM with a read port for each of them
         # (block RAMs have two), half the table memories of a table per engine.
         engines = []
@@ -347,6 +348,14 @@ class OrbTop(wiring.Component):
         # The beats at the start stage and the one behind it in the next cycle.
         nsx, nsy = Mux(en, px, sx), Mux(en, py, sy)
         npx, npy = Mux(en, qx, px), Mux(en, qy, py)
+        # The head in the next cycle: the one behind it after a pop, or itself. A keypoint
+        # written into the head queue now is not at the start stage in the next cycle (see
+        # above), so the word written now need not be compared.
+        match_hold = Signal(name="start_match_hold")
+        match_pop = Signal(name="start_match_pop")
+        m.d.comb += [match_hold.eq(cells.k_rdy & (nsx == head_x) & (nsy == head_y)),
+                     match_pop.eq(cells.n_rdy & (nsx == cells.n_x) & (nsy == cells.n_y))]
+        m.d.sync += match.eq(Mux(pop, match_pop, match_hold))
 
         def engines_next(taken):
             """All engines busy, all copying and all copying a column on, in the next cycle,

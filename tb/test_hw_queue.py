@@ -9,11 +9,14 @@ from orbacc.hw.queue import BUFFER, MIN_DEPTH, READ_STAGES, BlockQueue
 from hwsim import raises, run
 
 
-@pytest.mark.parametrize("depth,w_duty,r_duty", [(12, 1.0, 1.0), (12, 0.9, 0.3), (40, 0.5, 0.9),
-                                                 (9, 1.0, 0.05)])
-def test_queue_against_deque(depth, w_duty, r_duty):
-    dut = BlockQueue(16, depth)
-    rng = np.random.default_rng(depth)
+@pytest.mark.parametrize("depth,w_duty,r_duty,block", [
+    (12, 1.0, 1.0, 512), (12, 0.9, 0.3, 512), (40, 0.5, 0.9, 512), (9, 1.0, 0.05, 512),
+    # RAMs of several blocks, the last one short (36 slots in blocks of 8, 6 in blocks of 4),
+    # and of exactly two blocks (8 slots in blocks of 4)
+    (40, 0.9, 0.3, 8), (40, 1.0, 1.0, 8), (10, 0.7, 0.6, 4), (12, 1.0, 0.2, 4)])
+def test_queue_against_deque(depth, w_duty, r_duty, block):
+    dut = BlockQueue(16, depth, block=block)
+    rng = np.random.default_rng(depth + block)
     want = collections.deque()
     taken, full_seen = [], False
 
@@ -45,10 +48,11 @@ def test_queue_against_deque(depth, w_duty, r_duty):
         assert full_seen
 
 
-def test_queue_passes_a_word_per_cycle():
+@pytest.mark.parametrize("block", [512, 4])
+def test_queue_passes_a_word_per_cycle(block):
     """Written every cycle and read every cycle, a word comes out in every cycle from the
-    fifth on."""
-    dut = BlockQueue(8, 20)
+    fifth on, whether the RAM is one block or several."""
+    dut = BlockQueue(8, 20, block=block)
     out = []
 
     async def bench(ctx):
@@ -69,3 +73,5 @@ def test_queue_rejects_bad_sizes():
     raises(ValueError, rf"^Depth must be an integer of at least {MIN_DEPTH}, not 5$",
            lambda: BlockQueue(8, 5))
     raises(TypeError, r"^Width must be a positive integer, not 0$", lambda: BlockQueue(0, 8))
+    raises(ValueError, r"^Block must be a power of two of at least 2, not 6$",
+           lambda: BlockQueue(8, 12, block=6))

@@ -264,8 +264,11 @@ def test_manifest(folders):
     # the words after the RAM, with a slot to spare; the output queue's is a word short of its
     # depth (SyncFIFOBuffered's output register).
     from orbacc.model import timing as model_timing
-    assert by_path["cam_top.cells.queue.storage"]["depth"] == (
-        config.keypoint_queue_depth - 4 - model_timing.QUEUE_BUFFER + 1)
+    from orbacc.hw.queue import BLOCK
+    ram = config.keypoint_queue_depth - 4 - model_timing.QUEUE_BUFFER + 1
+    blocks = [m for p, m in sorted(by_path.items()) if p.startswith("cam_top.cells.queue.storage")]
+    # In blocks of BLOCK words, each with its output register, the last one short.
+    assert [m["depth"] for m in blocks] == [BLOCK] * (ram // BLOCK) + [ram % BLOCK] * (ram % BLOCK > 0)
     assert by_path["cam_top.records.out.storage"]["depth"] == config.output_queue_depth - 1
     assert all(m["bits"] == m["width"] * m["depth"] for m in macro["memories"])
     assert macro["memory_bits"] == sum(m["bits"] for m in macro["memories"])

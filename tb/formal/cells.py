@@ -144,6 +144,9 @@ def block_queue_invariants(p, probe, name):
     p.asserts((s.stored <= 1) | (s.flight >= BUFFER - 1),
               f"invariant: {name}: words wait in the RAM only behind a (nearly) full small queue")
     p.asserts(queue.level == s.stored + s.flight, f"{name}: level counts every word")
+    p.asserts((qp["full"] == (queue.level == queue.depth))
+              & (qp["almost_full"] == (queue.level == queue.depth - 1)),
+              f"invariant: {name}: full and almost_full say where level stands")
     return s
 
 
@@ -548,6 +551,9 @@ class BlockQueueProof(Elaboratable):
         p.asserts(~s.loaded | s.buffer.w_rdy, "queue: the small queue is never written when full")
         # -- invariants: the counters ------------------------------------------------------------
         p.asserts(q.level == s.stored + s.flight, "invariant: level counts every word")
+        p.asserts((probe["full"] == (q.level == self.depth))
+                  & (probe["almost_full"] == (q.level == self.depth - 1)),
+                  "invariant: full and almost_full say where level stands")
         p.asserts(s.flight <= BUFFER, "invariant: the small queue has room for the reads in flight")
         p.asserts(probe["room"] == BUFFER - s.flight,
                   "invariant: room counts the small queue's free words")
