@@ -28,7 +28,9 @@ class VideoIn(wiring.Component):
     """Accept a raster stream of pixels and drive the pixel pipeline.
 
     A frame starts with a beat whose ``tuser[0]`` is 1 and has ``height`` lines of ``width``
-    pixels, each ending with ``tlast``. After its last pixel the input stalls (``tready = 0``)
+    pixels, each ending with ``tlast``. A beat carries ``P = config.pixels_per_clock`` pixels of
+    one line, lane ``p`` in ``tdata`` bits ``8p .. 8p + 7``, lane 0 the leftmost (``width`` is a
+    multiple of P), so a line is ``width / P`` beats; every rule below counts beats. After its last pixel the input stalls (``tready = 0``)
     for ``flush`` steps while the pipeline advances on its own (``en = 1``, positions that go
     on in raster order below the frame, from ``(0, height)``: virtual rows in which nothing
     is a keypoint, and the late starts' patches pass), then ``frame_done`` pulses for one
@@ -42,7 +44,7 @@ class VideoIn(wiring.Component):
       frame, are dropped;
     * a start of frame before the frame is complete (too few lines) sets bit 1; the frame is
       padded and the start-of-frame beat begins the next frame;
-    * ``tlast`` on the start-of-frame beat ends a one-pixel line: a short line (bit 0);
+    * ``tlast`` on the start-of-frame beat ends a one-beat line: a short line (bit 0);
     * other beats outside a frame (before the first start of frame, extra lines after a
       complete frame) are dropped and set bit 2 of the next frame's footer: they are seen only
       after the footer of the frame before them has gone.
@@ -52,7 +54,7 @@ class VideoIn(wiring.Component):
     ----------
     config : OrbConfig
     flush : int
-        Cycles the pipeline needs after the last pixel (the top's latency to the band buffer).
+        Steps (beats of P positions) the pipeline needs after the last pixel.
 
     Members
     -------
@@ -65,7 +67,8 @@ class VideoIn(wiring.Component):
     pixel : Out(8 * P)
         The accepted pixel(s).
     x, y : Out
-        Position of the accepted beat (``y >= height`` during the flush).
+        Position of the accepted beat: ``x`` the column of its lane 0, a multiple of P
+        (``y >= height`` during the flush).
     sof : Out(1)
         The accepted beat starts a frame.
     frame_done : Out(1)
@@ -87,12 +90,10 @@ class VideoIn(wiring.Component):
     def __init__(self, config, flush):
         if not isinstance(config, OrbConfig):
             raise TypeError(f"Configuration must be an OrbConfig, not {config!r}")
-        if config.pixels_per_clock != 1:
-            raise ValueError(f"pixels_per_clock must be 1 for now, not {config.pixels_per_clock}")
         self._config = config
         self._flush = flush
-        # The flush goes on in raster order below the frame: rows height .. height + flush / w.
-        y_top = config.height + -(-flush // config.width)
+        # The flush goes on in raster order below the frame: rows height .. height + flush/beats.
+        y_top = config.height + -(-flush // (config.width // config.pixels_per_clock))
         super().__init__({
             "s_axis":         In(axis_signature(PIXEL_BITS * config.pixels_per_clock)),
             "stall":          In(1),
@@ -123,6 +124,7 @@ class VideoIn(wiring.Component):
         m = Module()
         cfg = self._config
         w, h = cfg.width, cfg.height
+        lanes = cfg.pixels_per_clock
         axis = self.s_axis
 
         x = Signal.like(self.x, name="next_x")
@@ -151,10 +153,11 @@ class VideoIn(wiring.Component):
         m.d.comb += [beat.eq(axis.tvalid & axis.tready), self.pixel.eq(axis.tdata),
                      last_pixel.eq(last_x & last_y)]
 
-        # ``old`` given: the new value is ``old + 1``, so the flag compares ``old`` instead.
+        # ``old`` given: the new value is ``old + 1`` (``old + P`` for x), so the flag compares
+        # ``old`` instead.
         def set_x(value, old=None):
             m.d.sync += x.eq(value)
-            m.d.sync += last_x.eq(int(value == w - 1) if old is None else old == w - 2)
+            m.d.sync += last_x.eq(int(value == w - lanes) if old is None else old == w - 2 * lanes)
 
         def set_y(value, old=None):
             m.d.sync += y.eq(value)
@@ -163,11 +166,11 @@ class VideoIn(wiring.Component):
         def start_frame(pixel, tlast, t_high, t_low):
             m.d.comb += [self.en.eq(1), self.sof.eq(1), self.x.eq(0), self.y.eq(0),
                          self.pixel.eq(pixel)]
-            set_x(1)
+            set_x(lanes)
             set_y(0)
             m.d.sync += [self.t_high.eq(t_high),
                          self.t_low.eq(t_low if cfg.cell_size else t_high)]
-            # width >= 64, so tlast on the start-of-frame beat ends a one-pixel line: a short
+            # width / P >= 8, so tlast on the start-of-frame beat ends a one-beat line: a short
             # line, handled as any other (padded, the rest dropped up to the next start).
             with m.If(tlast):
                 m.d.sync += [self.errors[0].eq(1), discard.eq(1)]
@@ -181,7 +184,7 @@ class VideoIn(wiring.Component):
                 set_x(0)
                 set_y(y + 1, y)
             with m.Else():
-                set_x(x + 1, x)
+                set_x(x + lanes, x)
 
         def end_frame():
             set_x(0)

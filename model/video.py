@@ -1,6 +1,9 @@
 """How the accelerator turns a stream of input beats into frames (the model of ``hw/video.py``).
 
-A beat is ``(pixel, tuser, tlast)``. The rules, which the footer's ``errors`` bits report
+A beat is ``(pixel, tuser, tlast)``; with ``P = config.pixels_per_clock`` pixels per clock,
+``pixel`` holds the P pixels of one line side by side, lane ``p`` in bits ``8p .. 8p + 7``
+(lane 0 the leftmost), and a line is ``width / P`` beats: the rules below count beats (a
+"pixel" of them is a beat of P). The rules, which the footer's ``errors`` bits report
 (``orbacc.model.records.ERRORS``):
 
 * A frame starts with a beat whose ``tuser`` is 1 and has ``height`` lines of ``width``
@@ -9,8 +12,8 @@ A beat is ``(pixel, tuser, tlast)``. The rules, which the footer's ``errors`` bi
   The pixels received so far are kept, the rest of the frame is zero, and the beats that follow,
   up to the next start of frame, are dropped.
 * ``tlast`` missing on the last pixel of the frame: bit 0; nothing else changes.
-* ``tlast`` on the start-of-frame beat ends a line of one pixel: a short line (bit 0), as
-  above (``width >= 64``).
+* ``tlast`` on the start-of-frame beat ends a line of one beat: a short line (bit 0), as
+  above (``width / P >= 8``).
 * The run-time thresholds of a frame are those on the core's ports in the cycle its
   start-of-frame beat is accepted, also when that beat is an early start that waits while the
   frame before it is padded (the model takes them as the configuration's fields).
@@ -40,10 +43,18 @@ class Frame:
     complete: bool = True
 
 
-def beats_of(image):
-    """Return the well-formed beats of one frame: ``[(pixel, tuser, tlast), ...]``."""
+def beats_of(image, lanes=1):
+    """Return the well-formed beats of one frame: ``[(pixel, tuser, tlast), ...]``, with
+    ``lanes`` pixels per beat (lane 0, the leftmost, in the low byte)."""
     h, w = image.shape
-    return [(int(p), int(i == 0), int(i % w == w - 1)) for i, p in enumerate(image.ravel())]
+    if lanes == 1:
+        return [(int(p), int(i == 0), int(i % w == w - 1)) for i, p in enumerate(image.ravel())]
+    if w % lanes:
+        raise ValueError(f"Image width must be a multiple of {lanes} lanes, not {w}")
+    words = image.reshape(-1, lanes).astype(np.uint64) << (8 * np.arange(lanes, dtype=np.uint64))
+    per_line = w // lanes
+    return [(int(v), int(i == 0), int(i % per_line == per_line - 1))
+            for i, v in enumerate(words.sum(axis=1, dtype=np.uint64))]
 
 
 def frames(beats, config):
@@ -59,6 +70,8 @@ def frames(beats, config):
     list of Frame
     """
     w, h = config.width, config.height
+    lanes = config.pixels_per_clock
+    w //= lanes                                          # beats per line
     out = []
     errors = 0
     discard = False
@@ -79,9 +92,10 @@ def frames(beats, config):
                 if not discard:
                     errors |= 4
                 continue
-            image, i, discard = np.zeros((h, w), np.uint8), 0, False
+            image, i, discard = np.zeros((h, w * lanes), np.uint8), 0, False
         y, x = divmod(i, w)
-        image[y, x] = pixel
+        for lane in range(lanes):
+            image[y, x * lanes + lane] = (pixel >> (8 * lane)) & 0xFF
         i += 1
         if i == w * h:
             if not tlast:

@@ -120,6 +120,12 @@ PROOFS = [
           "prove", 2, "PASS",
           "the video proof with a flush of 2 * width + 5 steps: the flush wraps onto the rows "
           "below the frame (k-induction, unbounded)"),
+    *[Proof(f"video_lanes{n}",
+            lambda n=n: video.VideoProof(video.lanes_config(n), flush=2 * 64 // n + 5),
+            "prove", 2, "PASS",
+            f"the video proof with {n} pixels per clock (a beat of {n} positions, x in steps of "
+            f"{n}), with a flush that wraps onto the rows below the frame")
+      for n in (2, 4, 8)],
     Proof("video_false", lambda: video.VideoProof(false_property=True), "prove", 2, "FAIL",
           "deliberately false: every accepted beat is a pixel",
           "FALSE: every accepted beat is a pixel"),

@@ -15,6 +15,10 @@ after ``width - 1``, ``y`` counts the rows below), then ``frame_done``. Invarian
 that model to the FSM's registers make the properties inductive; they are asserted (proved)
 like the rest. The top's flush of :data:`CONFIG` (23 steps) stays on row ``height``; a proof
 with a longer flush (``flush=2 * width + 5``) covers the rows below it.
+
+With P pixels per clock (:func:`lanes_config`) a beat is P positions of a line: ``x`` is the
+column of lane 0 and steps by P (it wraps after ``width - P``), a frame is ``width * height / P``
+beats and a flush step is a beat; the same properties are proved for P = 2, 4 and 8.
 """
 
 from amaranth.hdl import Elaboratable, Module, Signal
@@ -25,9 +29,14 @@ from orbacc.model import OrbConfig
 
 from .flow import Properties, elaborate
 
-__all__ = ["CONFIG", "VideoProof"]
+__all__ = ["CONFIG", "VideoProof", "lanes_config"]
 
 CONFIG = OrbConfig(width=64, height=64, border=21, cell_size=16, angle_bins=4, band_capacity=3)
+
+
+def lanes_config(lanes):
+    """:data:`CONFIG` with ``lanes`` pixels per clock."""
+    return CONFIG.replace(pixels_per_clock=lanes)
 
 
 class VideoProof(Elaboratable):
@@ -48,6 +57,7 @@ class VideoProof(Elaboratable):
         m = Module()
         c = self.config
         w, h, flush = c.width, c.height, self.flush
+        lanes = c.pixels_per_clock                           # a beat is P positions of a line
         dut = self.dut
         axis = dut.s_axis
         inner, probe = elaborate(dut)
@@ -132,13 +142,13 @@ class VideoProof(Elaboratable):
             # In raster order; the frame's last position is followed by the flush's first,
             # (0, height), and the flush goes on in raster order below the frame.
             if frame:
-                at_end = (x_now == w - 1) & (y_now == h - 1)
+                at_end = (x_now == w - lanes) & (y_now == h - 1)
                 with m.If(at_end):
                     m.d.sync += [complete.eq(1), n_flush.eq(0)]
-            with m.If(x_now == w - 1):
+            with m.If(x_now == w - lanes):
                 m.d.sync += [sx.eq(0), sy.eq(y_now + 1)]
             with m.Else():
-                m.d.sync += [sx.eq(x_now + 1), sy.eq(y_now)]
+                m.d.sync += [sx.eq(x_now + lanes), sy.eq(y_now)]
 
         p.asserts(~dut.sof | (dut.en & ~in_frame & (dut.x == 0) & (dut.y == 0)),
                   "frame: a start of frame is the first position (0, 0), outside a frame")
@@ -162,7 +172,7 @@ class VideoProof(Elaboratable):
         with m.If(dut.frame_done):
             m.d.sync += [in_frame.eq(0), complete.eq(0)]
 
-        # -- tlast on the start-of-frame beat ends a one-pixel line (width >= 64) ----------------
+        # -- tlast on the start-of-frame beat ends a one-beat line (width / P >= 8) -------------
         p.asserts(~(prev["sof"] & sof_tlast) | (state["Pad"] & discard & dut.errors[0]),
                   "a start of frame with tlast: a short line (bit 0), padded, the rest dropped")
         p.asserts(~(prev["sof"] & ~sof_tlast) | state["Frame"],
@@ -170,17 +180,19 @@ class VideoProof(Elaboratable):
 
         # -- invariants tying the model to the FSM (make the above inductive) ----------------------
         p.asserts(~(state["Frame"] | state["Pad"]) | (in_frame & ~complete & (nx == sx) & (ny == sy)
-                                                     & (sx < w) & (sy < h)),
+                                                     & (sx < w) & (sy < h)
+                                                     & (sx % lanes == 0 if lanes > 1 else 1)),
                   "invariant: Frame/Pad at the model's position")
         p.asserts(~state["Frame"] | (~discard & ~held), "invariant: Frame without discard, held")
         p.asserts(~state["Flush"] | (in_frame & complete & (nx == sx) & (ny == sy)
                                      & (n_flush == count) & (count < flush)
-                                     & (sy * w + sx == h * w + count)),
+                                     & (sy * w + sx == h * w + count * lanes)
+                                     & (sx % lanes == 0 if lanes > 1 else 1)),
                   "invariant: Flush counts the model's flush steps, at the model's position")
         p.asserts(~state["Done"] | (in_frame & complete & (n_flush == flush)),
                   "invariant: Done after the flush")
         p.asserts(~state["Wait"] | (~in_frame & ~complete), "invariant: Wait outside a frame")
-        p.asserts((probe["last_x"] == (nx == w - 1)) & (probe["last_y"] == (ny == h - 1)),
+        p.asserts((probe["last_x"] == (nx == w - lanes)) & (probe["last_y"] == (ny == h - 1)),
                   "invariant: the last-column and last-row flags follow the position")
         p.asserts(~state["Flush"] | (probe["flush_last"] == (count == flush - 1)),
                   "invariant: the flush's end flag follows its count")
