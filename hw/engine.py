@@ -186,13 +186,17 @@ class BriefEngine(wiring.Component):
     Bit-exact with :func:`orbacc.model.brief.describe_binned` for ``angle_bins`` bins: a
     keypoint accepted with the column of ``x - 18`` (the patch's left column) and whose 36
     next valid columns are ``x - 17 .. x + 18``, each column holding rows ``y - 18 .. y + 18``,
-    gets the descriptor of centre ``(x, y)``. See the module docstring for the memories, the
-    table folding and the schedule.
+    gets the descriptor of centre ``(x, y)``. With P = ``pixels_per_clock`` > 1 lanes a beat
+    brings P columns, lane 0 the leftmost: the start's ``lane`` holds ``x - 18`` and the
+    columns to its right in that beat and the next valid beats are the rest of the patch
+    (``orbacc.model.timing.engine_beats`` beats in all). See the module docstring for the
+    memories, the table folding and the schedule.
 
     Parameters
     ----------
     config : OrbConfig
-        Gives ``angle_bins`` (B, an integer) and ``bin_bits``.
+        Gives ``angle_bins`` (B, an integer), ``bin_bits`` and ``pixels_per_clock`` (P, the
+        columns per beat: 1, 2, 4 or 8).
     own_table : bool
         Build the rotation table inside the engine (default). With ``False`` the engine reads
         it through ``t_addr`` and ``t_data`` from memories built elsewhere
@@ -207,38 +211,41 @@ class BriefEngine(wiring.Component):
 
     Members
     -------
-    column : In(ArrayLayout(unsigned(8), 37))
-        Blurred pixels of the column of this cycle, element 0 = top row (``y - 18``), as for
+    column : In(ArrayLayout(unsigned(8), 37)) at P = 1, In(ArrayLayout(ArrayLayout(unsigned(8), 37), P)) at P > 1
+        Blurred pixels of the column (at P > 1 the P columns, element 0 the leftmost) of this
+        cycle's beat, element 0 of a column = top row (``y - 18``), as for
         :class:`orbacc.hw.brief.Brief`.
     col_valid : In(1)
-        A column enters this cycle.
+        A beat enters this cycle.
     start : In(1)
-        A keypoint whose patch begins with this cycle's column. Taken when ``col_valid`` = 1
+        A keypoint whose patch begins with this cycle's beat. Taken when ``col_valid`` = 1
         and ``busy`` = 0, ignored otherwise.
+    lane : In(range(P)), only at P > 1
+        The lane of the start beat that holds the patch's left column, taken with the start.
     bin : In(unsigned(config.bin_bits))
         Its angle bin, 0 .. B - 1; ``B .. 2**bin_bits - 1`` describe as bin 0. Taken with the
         start, and again in every cycle of the capture with ``bin_valid`` = 1 and
-        ``col_valid`` = 1 before the patch's last column (the last one taken counts): the
+        ``col_valid`` = 1 before the patch's last beat (the last one taken counts): the
         core knows a keypoint's bin only when most of its patch has gone by.
     bin_valid : In(1)
         ``bin`` is (again) the bin of the keypoint in capture.
     busy : Out(1)
         A start would be ignored. A register (no path from the inputs).
     capturing : Out(1)
-        Columns of a taken start are still to come (a register): an engine that is busy only
-        this way becomes free only if columns keep coming.
+        Beats of a taken start are still to come (a register): an engine that is busy only
+        this way becomes free only if beats keep coming.
     busy_next : Out(1)
         What ``busy`` will be in the next cycle unless a start is taken in this one: the pool
         decides one cycle ahead whether its pipeline may advance, and a take in this cycle
         means that no keypoint waits for an engine in the next.
     last_column : Out(1)
-        The next column taken (``col_valid``) is the patch's last: ``capturing`` then falls.
+        The next beat taken (``col_valid``) is the patch's last: ``capturing`` then falls.
         From registers only, so that the pool can compute what ``capturing`` becomes both
         when ``col_valid`` is 1 and when it is 0 before it knows which.
     busy_next2, last_two : Out(1)
         The same a cycle further ahead: what ``busy`` will be in two cycles unless a start is
-        taken in this or the next one, and whether the patch's last column is the one after
-        the next column taken (the pool computes its stall for the cycle after next).
+        taken in this or the next one, and whether the patch's last beat is the one after
+        the next beat taken (the pool computes its stall for the cycle after next).
     o_valid : Out(1)
         One-cycle pulse: ``descriptor`` and ``o_bin`` hold a keypoint's result in this cycle.
     descriptor : Out(unsigned(256))
@@ -252,13 +259,15 @@ class BriefEngine(wiring.Component):
         The word of each block at ``t_addr``, one cycle later (a synchronous read port).
     """
 
-    #: Cycles from a start to ``o_valid`` with a column in every cycle of the capture.
+    #: Cycles from a start to ``o_valid`` with a column in every cycle of the capture, at one
+    #: lane (:meth:`lane_latency` at P lanes).
     LATENCY = SIDE + 1 + PAIRS - 1 + len(PIPELINE)
     assert LATENCY - (SIDE - 1) == model_timing.ENGINE_RESULT
     #: First step from which no read of the current patch comes later than a capture started
     #: in the same cycle may overwrite it (its 28th column, 27 cycles on): busy falls there.
     _FREE_STEP = PAIRS - 1 + _READ_DELAY - (RING - SIDE)
-    #: Cycles from a start to the next start at the earliest, with a column every cycle.
+    #: Cycles from a start to the next start at the earliest, with a column every cycle, at
+    #: one lane (:meth:`lane_cycles_per_keypoint` at P lanes).
     CYCLES_PER_KEYPOINT = SIDE + 1 + _FREE_STEP
     assert CYCLES_PER_KEYPOINT - (SIDE - 1) == model_timing.ENGINE_FREE
     assert SIDE == model_timing.ENGINE_COLUMNS
@@ -273,6 +282,26 @@ class BriefEngine(wiring.Component):
             raise ValueError("BriefEngine needs an integer angle_bins in 4..360, not None "
                              "(continuous angles are for the floating-point reference only)")
         self._config = config
+        self._lanes = lanes = config.pixels_per_clock
+        self._ring = model_timing.engine_ring(lanes)
+        assert self._ring & (self._ring - 1) == 0 and self._ring % lanes == 0
+        # Beats of a patch per start lane, and the evaluation step at which busy falls: the
+        # first from which no read of the patch comes later than a capture started then may
+        # overwrite the patch's first word (ring / P - beats beats on), and no sooner than a
+        # capture started then, however short, completes after this evaluation's last step,
+        # so that an evaluation never waits and its result comes at a fixed cycle.
+        self._beats = [(n + SIDE - 1) // lanes + 1 for n in range(lanes)]
+        words = self._ring // lanes
+        self._free_step = max(max(PAIRS - 1 + _READ_DELAY - (words - b) for b in self._beats),
+                              PAIRS - min(self._beats))
+        # freeing and freeing_next are loaded from the steps two and three before.
+        assert 3 <= self._free_step < PAIRS
+        for n, b in enumerate(self._beats):
+            assert b == model_timing.engine_beats(lanes, n)
+            assert self.lane_latency(n) - (b - 1) == model_timing.engine_result(lanes, n)
+            assert self.lane_cycles_per_keypoint(n) - (b - 1) == model_timing.engine_free(lanes, n)
+        if lanes == 1:
+            assert self._free_step == self._FREE_STEP
         bins = config.angle_bins
         self._lut = model.lut(bins)
         self._sense, self._rows, self._decode = _fold(self._lut.reshape(bins, -1, 2))
@@ -285,10 +314,15 @@ class BriefEngine(wiring.Component):
             "t_addr": Out(self.block_bits),
             "t_data": In(data.ArrayLayout(unsigned(_WORD_BITS), blocks)),
         }
+        column = data.ArrayLayout(unsigned(PIXEL_BITS), SIDE)
+        beat = {"column": In(column)} if lanes == 1 else {
+            "column": In(data.ArrayLayout(column, lanes)),
+        }
         super().__init__({
-            "column":     In(data.ArrayLayout(unsigned(PIXEL_BITS), SIDE)),
+            **beat,
             "col_valid":  In(1),
             "start":      In(1),
+            **({} if lanes == 1 else {"lane": In(range(lanes))}),
             "bin":        In(unsigned(config.bin_bits)),
             "bin_valid":  In(1),
             "busy":       Out(1),
@@ -314,19 +348,40 @@ class BriefEngine(wiring.Component):
         return self._config.angle_bins
 
     @property
+    def lanes(self):
+        """Columns per beat P (``config.pixels_per_clock``)."""
+        return self._lanes
+
+    @property
+    def ring(self):
+        """Columns of the patch ring (``orbacc.model.timing.engine_ring``): P columns a word."""
+        return self._ring
+
+    @property
     def latency(self):
         """Cycles from an accepted start to ``o_valid`` when the 36 columns after the start
         column come in the 36 cycles after it (302); each cycle without a column during the
-        capture adds one."""
-        return self.LATENCY
+        capture adds one. At P lanes, the value for lane 0 (:meth:`lane_latency`)."""
+        return self.lane_latency(0)
+
+    def lane_latency(self, lane):
+        """Cycles from a start at ``lane`` to ``o_valid`` with a beat in every cycle of the
+        capture: ``engine_beats(P, lane) + 265`` (``orbacc.model.timing.engine_latency``)."""
+        return self._beats[lane] + 1 + PAIRS - 1 + len(PIPELINE)
+
+    def lane_cycles_per_keypoint(self, lane):
+        """Cycles from a start at ``lane`` to the first cycle ``busy`` is low again with a
+        beat in every cycle of the capture (``orbacc.model.timing.engine_cycles``)."""
+        return self._beats[lane] + 1 + self._free_step
 
     @property
     def cycles_per_keypoint(self):
         """Sustained rate: cycles from an accepted start to the first cycle in which ``busy``
         is low again, with a column every cycle (271). The next start may come then, while
         the previous keypoint is still being evaluated; cycles without a column during the
-        capture add to it one for one."""
-        return self.CYCLES_PER_KEYPOINT
+        capture add to it one for one. At P lanes, the value for lane 0
+        (:meth:`lane_cycles_per_keypoint`)."""
+        return self.lane_cycles_per_keypoint(0)
 
     @property
     def block_bits(self):
@@ -357,15 +412,18 @@ class BriefEngine(wiring.Component):
         """Sizes of the generated memories and registers, a dict.
 
         ``table_rows``, ``table_words`` (256 per row), ``table_bits``; ``patch_bits`` (the ring,
-        one copy; Yosys makes one copy per read port), ``read_ports``; ``descriptor_bits``.
+        one copy; Yosys makes one copy per read port), ``read_ports``; ``descriptor_bits``;
+        ``ring_columns``, ``ring_words`` (P columns a word).
         """
         return {
             "table_rows":      len(self._rows),
             "table_words":     len(self._words),
             "table_bits":      len(self._words) * _WORD_BITS,
-            "patch_bits":      RING * SIDE * PIXEL_BITS,
+            "patch_bits":      self._ring * SIDE * PIXEL_BITS,
             "read_ports":      2,
             "descriptor_bits": PAIRS,
+            "ring_columns":    self._ring,
+            "ring_words":      self._ring // self._lanes,
         }
 
     def decode(self, b):
@@ -392,6 +450,9 @@ class BriefEngine(wiring.Component):
         bins, bin_bits = self._config.angle_bins, self._config.bin_bits
         rows = len(self._rows)
         top = SIDE - 1
+        lanes, ring = self._lanes, self._ring
+        lane_bits = (lanes - 1).bit_length()
+        words = ring // lanes
 
         if self._own_table:
             ports = []
@@ -402,66 +463,78 @@ class BriefEngine(wiring.Component):
         else:
             roms = [(self.t_addr, self.t_data[n]) for n in range(self.t_data.shape().length)]
         patches = []
+        # A word holds the P columns of a beat (lane-major), so that a beat is one write.
         for n, (lo, hi) in enumerate(_BANKS):
-            mem = Memory(shape=data.ArrayLayout(unsigned(PIXEL_BITS), hi - lo), depth=RING,
-                         init=[])
+            mem = Memory(shape=data.ArrayLayout(unsigned(PIXEL_BITS), (hi - lo) * lanes),
+                         depth=words, init=[])
             m.submodules[f"patch{n}"] = mem
             patches.append((mem.write_port(), [mem.read_port(domain="comb") for _ in range(2)]))
 
-        # -- capture: the start column and the next SIDE - 1 valid columns into the ring -------
-        wptr = Signal(range(RING))
+        # -- capture: the start beat and the next valid beats up to the patch's last column ----
+        wptr = Signal(range(words))                  # a word per beat
         capturing = self.capturing
-        left = Signal(range(SIDE))                   # columns still to capture
+        left = Signal(range(max(self._beats)))       # beats still to capture
         pending = Signal()                           # a complete patch awaits its evaluation
-        cap_base = Signal(range(RING), reset_less=True)
+        cap_base = Signal(range(ring), reset_less=True)
         cap_bin = Signal(bin_bits, reset_less=True)
         cap_row = Signal(range(rows), reset_less=True)
         cap_quad = Signal(2, reset_less=True)
 
         active = Signal()                            # the evaluation issues steps
         step = Signal(range(PAIRS))
-        ev_base = Signal(range(RING), reset_less=True)
+        ev_base = Signal(range(ring), reset_less=True)
         ev_row = Signal(range(rows), reset_less=True)
         ev_quad = Signal(2, reset_less=True)
         ev_bin = Signal(bin_bits, reset_less=True)
 
-        # busy, as a register: high from a take until the evaluation issues _FREE_STEP (while
+        # busy, as a register: high from a take until the evaluation issues free_step (while
         # capturing, pending or evaluating before that step), so take depends on no logic.
         take = self.start & self.col_valid & ~self.busy
-        # freeing: the evaluation issues step _FREE_STEP - 1 in this cycle (busy falls next);
-        # freeing_next: it issues _FREE_STEP - 2. Registers, loaded a cycle ahead (the step
+        # freeing: the evaluation issues step free_step - 1 in this cycle (busy falls next);
+        # freeing_next: it issues free_step - 2. Registers, loaded a cycle ahead (the step
         # advances in every active cycle), so that busy_next and busy_next2, which the pool's
         # registered stall reads, compare nothing.
         freeing = Signal()
         freeing_next = Signal()
-        m.d.sync += [freeing.eq(active & (step == self._FREE_STEP - 2)),
-                     freeing_next.eq(active & (step == self._FREE_STEP - 3))]
+        m.d.sync += [freeing.eq(active & (step == self._free_step - 2)),
+                     freeing_next.eq(active & (step == self._free_step - 3))]
         with m.If(take):
             m.d.sync += self.busy.eq(1)
         with m.Elif(freeing):
             m.d.sync += self.busy.eq(0)
         # The ring is written in every cycle, at the write pointer, which moves on only with a
-        # captured column: a cycle without a column, or without a capture, writes the slot that
-        # the next captured column overwrites, which no patch being read holds (the pointer is
-        # never more than 27 slots past the patch being read, as busy ensures). So the write
-        # enable is a constant: as logic it fanned out to all 592 LUT RAMs on ECP5. One pointer
-        # per bank (counters, each in a loop of its own, are not merged by the tools).
-        column = self.column.as_value()
-        wptrs = [wptr] + [Signal(range(RING), name=f"wptr{n}") for n in range(1, len(_BANKS))]
+        # captured beat: a cycle without a beat, or without a capture, writes the word that
+        # the next captured beat overwrites, which no patch being read holds (the pointer is
+        # never more than ring / P - beats words past the patch being read, as busy ensures).
+        # So the write enable is a constant: as logic it fanned out to all 592 LUT RAMs on
+        # ECP5. One pointer per bank (counters, each in a loop of its own, are not merged by
+        # the tools). The columns of a start beat left of the start lane, and those of the
+        # last beat right of the patch, are written too and never read.
+        if lanes == 1:
+            beat = [self.column.as_value()]
+        else:
+            beat = [self.column[j].as_value() for j in range(lanes)]
+        wptrs = [wptr] + [Signal(range(words), name=f"wptr{n}") for n in range(1, len(_BANKS))]
         for ptr, (lo, hi), (wr, _) in zip(wptrs, _BANKS, patches):
-            m.d.comb += [wr.addr.eq(ptr), wr.data.eq(column[lo * PIXEL_BITS:hi * PIXEL_BITS]),
+            m.d.comb += [wr.addr.eq(ptr),
+                         wr.data.eq(Cat(col[lo * PIXEL_BITS:hi * PIXEL_BITS] for col in beat)),
                          wr.en.eq(1)]
             with m.If(self.col_valid & (take | capturing)):
-                m.d.sync += ptr.eq(ptr + 1)          # wraps at RING
+                m.d.sync += ptr.eq(ptr + 1)          # wraps at ring / P
+        # The patch's left column is ring column wptr * P + lane.
+        if lanes == 1:
+            first, base = SIDE - 1, wptr
+        else:
+            first, base = (self.lane + (SIDE - 1))[lane_bits:], Cat(self.lane, wptr)
         with m.If(take):
-            m.d.sync += [capturing.eq(1), left.eq(SIDE - 1), cap_base.eq(wptr),
+            m.d.sync += [capturing.eq(1), left.eq(first), cap_base.eq(base),
                          cap_bin.eq(self.bin)]
         with m.Elif(capturing & self.col_valid):
             m.d.sync += left.eq(left - 1)
             with m.If(left == 1):
                 m.d.sync += [capturing.eq(0), pending.eq(1)]
             with m.Elif(self.bin_valid):
-                # Not with the last column: cap_row and cap_quad need a cycle after it.
+                # Not with the last beat: cap_row and cap_quad need a cycle after it.
                 m.d.sync += cap_bin.eq(self.bin)
 
         # The bin's table row and quadrant, registered from cap_bin (stable from the cycle
@@ -492,6 +565,24 @@ class BriefEngine(wiring.Component):
             with m.If(step == PAIRS - 1):
                 m.d.sync += active.eq(0)
         address = Cat(step, ev_row)                  # row * 256 + k
+
+        # ev_quad, ev_base and ev_bin are read by the stages "turn", "address" and "bit" of
+        # PIPELINE, 3, 4 and 8 cycles after a step is issued. At one and two lanes the next
+        # evaluation is set up after the last step has passed them; at four and eight it may
+        # be set up a cycle after the last step is issued, so those stages read copies delayed
+        # by their distance (shift registers without reset: SRLs, a LUT a bit, on Xilinx).
+        gap = min(self._beats) + 1 + self._free_step     # setup to the next setup, at least
+
+        def at_stage(value, stage):
+            distance = PIPELINE.index(stage)
+            if gap >= PAIRS + distance:
+                return value
+            chain = [Signal.like(value, name=f"{value.name}_{stage}{n}", reset_less=True)
+                     for n in range(distance)]
+            m.d.sync += [d.eq(s) for d, s in zip(chain, [value] + chain[:-1])]
+            return chain[-1]
+        ev_quad, ev_base, ev_bin = (at_stage(ev_quad, "turn"), at_stage(ev_base, "address"),
+                                    at_stage(ev_bin, "bit"))
         block_bits = (TABLE_BLOCK - 1).bit_length()
         for addr in ([rom[0] for rom in roms] if self._own_table else [self.t_addr]):
             m.d.comb += addr.eq(address[:block_bits])
@@ -537,8 +628,11 @@ class BriefEngine(wiring.Component):
                     with m.Case(k):
                         m.d.sync += [tu.eq(ou), tv.eq(ov)]
 
-        # address: the ring column of each point, a copy per bank, and its row: the row within
-        # a lane, a copy per bank, and the rest of it, for the later multiplexer stages.
+        # address: the ring word of each point, a copy per bank, and its row and lane: the row
+        # within a group of rows and the lane, a copy per bank, and the rest of the row, for
+        # the later multiplexer stages. (The row multiplexer's first stage, "lane" in
+        # PIPELINE, reduces each group of ROW_FANIN[0] rows to one byte; at P > 1 it also
+        # selects the beat lane of the point's column, 2P:1 after the LUT RAM.)
         sel_bits = [(f - 1).bit_length() for f in ROW_FANIN]
         assert sum(sel_bits) == _COORD_BITS
         lane_rows = ROW_FANIN[0]
@@ -546,26 +640,37 @@ class BriefEngine(wiring.Component):
         pixels = []
         for p in range(2):
             u, v = turned[2 * p], turned[2 * p + 1]
-            column_at = ev_base + u                  # wraps at RING
+            column_at = ev_base + u                  # wraps at ring
             rest = Signal(_COORD_BITS - sel_bits[0], name=f"row{p + 1}_address", reset_less=True)
             m.d.sync += rest.eq(v[sel_bits[0]:])
+            if lanes == 1:
+                word_at, sel_at = column_at, v[:sel_bits[0]]
+            else:
+                word_at = column_at[lane_bits:(ring - 1).bit_length()]
+                sel_at = Cat(v[:sel_bits[0]], column_at[:lane_bits])
             # lane: the read, bank by bank, reduced to one byte per lane of lane_rows rows.
-            lanes = [Signal(PIXEL_BITS, name=f"lane{p + 1}_{g}", reset_less=True)
-                     for g in range((SIDE + lane_rows - 1) // lane_rows)]
+            groups = [Signal(PIXEL_BITS, name=f"lane{p + 1}_{g}", reset_less=True)
+                      for g in range((SIDE + lane_rows - 1) // lane_rows)]
             for n, ((lo, hi), (_, reads)) in enumerate(zip(_BANKS, patches)):
-                addr = Signal(range(RING), name=f"addr{p + 1}_{n}", reset_less=True)
-                sel = Signal(sel_bits[0], name=f"sel{p + 1}_{n}", reset_less=True)
-                _copy(m, n, addr, column_at, valid)
-                _copy(m, n, sel, v[:sel_bits[0]], valid)
+                addr = Signal(range(words), name=f"addr{p + 1}_{n}", reset_less=True)
+                sel = Signal(len(sel_at), name=f"sel{p + 1}_{n}", reset_less=True)
+                _copy(m, n, addr, word_at, valid)
+                _copy(m, n, sel, sel_at, valid)
                 m.d.comb += reads[p].addr.eq(addr)
                 for g in range(lo // lane_rows, (hi + lane_rows - 1) // lane_rows):
-                    members = [reads[p].data[r - lo]
-                               for r in range(g * lane_rows, min((g + 1) * lane_rows, hi))]
-                    pick = members[0] if len(members) == 1 else Array(members)[sel]
-                    m.d.sync += lanes[g].eq(pick)
+                    group = list(range(g * lane_rows, min((g + 1) * lane_rows, hi)))
+                    if len(group) == 1:              # a group of one row: the lane alone
+                        index = sel[sel_bits[0]:]
+                    else:
+                        index = sel
+                        group += [group[-1]] * (lane_rows - len(group))
+                    members = [reads[p].data[j * (hi - lo) + r - lo]
+                               for j in range(lanes) for r in group]
+                    pick = members[0] if len(members) == 1 else Array(members)[index]
+                    m.d.sync += groups[g].eq(pick)
             # group, pixel: each stage selects one of ROW_FANIN[k] bytes with the next bits
             # of the row (arrays padded to a power of two: no case is left out).
-            items = lanes
+            items = groups
             for stage, fanin, bits in zip(("group", "pixel"), ROW_FANIN[1:], sel_bits[1:]):
                 delayed = Signal(len(rest), name=f"row{p + 1}_{stage}", reset_less=True)
                 m.d.sync += delayed.eq(rest)

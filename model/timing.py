@@ -19,7 +19,9 @@ from . import moments as _moments
 
 __all__ = ["INPUT", "LINE_BUFFER", "WINDOW", "FAST", "NMS", "GAUSSIAN", "MOMENTS", "BRIEF", "cordic",
            "DESCRIPTION_OFFSET", "START_OFFSET", "ENGINE_COLUMNS", "ENGINE_RESULT", "ENGINE_FREE",
-           "DECISION_MARGIN", "QUEUE_BUFFER", "QUEUE_READ_STAGES", "describe_delay", "timing"]
+           "DECISION_MARGIN", "QUEUE_BUFFER", "QUEUE_READ_STAGES", "describe_delay", "timing",
+           "ENGINE_LANES", "engine_ring", "engine_beats", "engine_result", "engine_free",
+           "engine_latency", "engine_cycles"]
 
 #: Input register: clock cycles from the cycle in which the input accepts a beat (and decides
 #: that the pipeline advances) to the cycle in which the pipeline takes it (``hw/top.py``).
@@ -68,6 +70,87 @@ DECISION_MARGIN = 12
 #: and the words that small queue holds.
 QUEUE_READ_STAGES = 2
 QUEUE_BUFFER = 5
+
+#: Lanes (``pixels_per_clock``) a descriptor engine takes: columns per beat.
+ENGINE_LANES = (1, 2, 4, 8)
+#: The engine's evaluation as ``engine_free`` needs it: point pairs (one per cycle), the
+#: register stages from a pair's table address to its patch read, and the ring words no
+#: LUT RAM is shallower than (a shallower memory costs as many LUTs).
+_ENGINE_PAIRS = 256
+_ENGINE_READ_DELAY = 5
+_ENGINE_MIN_WORDS = 32
+
+
+def _engine_lanes(lanes, lane=0):
+    if isinstance(lanes, bool) or lanes not in ENGINE_LANES:
+        raise ValueError(f"Lanes must be one of 1, 2, 4, 8, not {lanes!r}")
+    if isinstance(lane, bool) or not isinstance(lane, int) or not 0 <= lane < lanes:
+        raise ValueError(f"Lane must be an integer in 0..{lanes - 1}, not {lane!r}")
+
+
+def engine_ring(lanes):
+    """Columns of a descriptor engine's patch ring at ``lanes`` columns per beat.
+
+    64 (the depth of a LUT RAM) at 1 and 2 lanes, ``32 * lanes`` at 4 and 8: the ring is
+    ``lanes`` columns wide and ``ring / lanes`` words deep, and a LUT RAM of fewer than 32 words
+    costs as many LUTs as one of 32, so the deeper ring is free; at 8 lanes a ring of 64
+    columns (8 words) could not even hold the next patch's 6 beats beside the current one.
+    """
+    _engine_lanes(lanes)
+    return max(64, _ENGINE_MIN_WORDS * lanes)
+
+
+def engine_beats(lanes, lane):
+    """Beats an engine captures for a patch whose left column is lane ``lane`` of the start
+    beat: the start beat and the beats up to the one holding the patch's 37th column.
+
+    ``(lane + 36) // lanes + 1``: 37 at one lane, 19 at two, 10 at four, 5 at eight for lanes
+    0 .. 3 and 6 for lanes 4 .. 7.
+    """
+    _engine_lanes(lanes, lane)
+    return (lane + ENGINE_COLUMNS - 1) // lanes + 1
+
+
+def engine_result(lanes, lane):
+    """Clock cycles from the patch's last beat to the engine's ``o_valid``, whatever the lanes
+    (:data:`ENGINE_RESULT`, 266): the evaluation is set up a cycle after the last beat and
+    takes as long at any width."""
+    _engine_lanes(lanes, lane)
+    return ENGINE_RESULT
+
+
+def engine_free(lanes, lane):
+    """Clock cycles from the patch's last beat to the first cycle the engine takes a start
+    again (:data:`ENGINE_FREE`, 235, at one lane).
+
+    The engine frees at the first evaluation step F that satisfies both: no read of its
+    patch comes after the next capture, started in that cycle, may overwrite the patch's
+    first word (``ring / lanes - beats`` beats later, the lane ``lane`` of this patch whatever
+    the next one's is), and the next capture, however short (``36 // lanes + 1`` beats),
+    completes no sooner than the current evaluation ends, so that no evaluation waits and
+    the latency stays fixed. The step is the largest over the start lanes, so F is one
+    number per width: 233 at one lane (the ring), 247 at two (the ring), 246 at four and 251 at
+    eight (the evaluation). Counted from the last beat: F + 2.
+    """
+    _engine_lanes(lanes, lane)
+    words = engine_ring(lanes) // lanes
+    overwrite = max(_ENGINE_PAIRS - 1 + _ENGINE_READ_DELAY - (words - engine_beats(lanes, n))
+                    for n in range(lanes))
+    shortest = min(engine_beats(lanes, n) for n in range(lanes))
+    return max(overwrite, _ENGINE_PAIRS - shortest) + 2
+
+
+def engine_latency(lanes, lane):
+    """Clock cycles from an accepted start to ``o_valid`` with a beat in every cycle of the
+    capture: ``engine_beats - 1 + engine_result`` (302 at one lane)."""
+    return engine_beats(lanes, lane) - 1 + engine_result(lanes, lane)
+
+
+def engine_cycles(lanes, lane):
+    """Clock cycles from an accepted start to the first cycle ``busy`` is low again with a
+    beat in every cycle of the capture: ``engine_beats - 1 + engine_free`` (271 at one
+    lane), the sustained rate of one engine."""
+    return engine_beats(lanes, lane) - 1 + engine_free(lanes, lane)
 
 
 def _stages(config):

@@ -26,6 +26,7 @@ from orbacc.hw.engine import PAIRS, RING, SIDE, BriefEngine
 from orbacc.model import OrbConfig
 from orbacc.model import brief as model
 from orbacc.model import gaussian
+from orbacc.model import timing
 from orbacc.sim.generate.verilog import convert
 
 R = model.REACH
@@ -277,6 +278,223 @@ def test_verilog(tmp_path, monkeypatch, bins):
     assert "module engine(" in text
     for name in ("descriptor", "busy", "o_bin", "pixel1", "turn_u1"):
         assert name in text
+    path = tmp_path / "engine.v"
+    path.write_text(text)
+    monkeypatch.setattr(hwsim, "LINT_WAIVERS", _WAIVERS)
+    hwsim.lint(path)
+
+
+# -- P lanes -----------------------------------------------------------------------------------
+#
+# A beat carries P columns, lane 0 the leftmost; a start names the lane of its patch's left
+# column. The Python reference is the same as at one lane: describe_binned at the centre 18
+# columns right of that column; the schedule is orbacc.model.timing's engine_* functions,
+# counted in beats.
+
+LANES = (2, 4, 8)
+
+
+def _lane_config(bins, lanes):
+    return OrbConfig(width=640, height=480, angle_bins=bins, pixels_per_clock=lanes)
+
+
+def _run_lanes(bins, lanes, band, wanted, rng, gap=0.0, delay=0.0, spurious=0.3):
+    """Stream ``band``'s columns P a beat, starting a keypoint with each ``(bin, lane)`` of
+    ``wanted`` in turn, as soon as ``busy`` is low (or, with probability ``delay``, a few beats
+    later) while its patch fits in the band.
+
+    Returns the engine, the taken starts ``[(cycle, beat, lane, bin)]``, the outputs
+    ``[(cycle, bytes, o_bin)]``, the valid beats' cycles, the cycles where ``busy`` fell, and a
+    trace per cycle of ``(take, valid, busy, busy_next, busy_next2, capturing, last_column,
+    last_two)``.
+    """
+    dut = BriefEngine(_lane_config(bins, lanes))
+    bin_mask = (1 << dut.config.bin_bits) - 1
+    w = band.shape[1]
+    assert w % lanes == 0
+    beats = w // lanes
+    packed = [sum(_pack(band[:, b * lanes + j]) << (j * 8 * SIDE) for j in range(lanes))
+              for b in range(beats)]
+    starts, outputs, col_cycles, falls, trace = [], [], [], [], []
+
+    async def bench(ctx):
+        todo = list(wanted)
+        cycle, beat, was_busy, hold = 0, 0, False, None
+        while (todo and beat < beats) or len(outputs) < len(starts):
+            valid = beat < beats and rng.random() >= gap
+            busy = ctx.get(dut.busy)
+            if was_busy and not busy:
+                falls.append(cycle)
+            was_busy = busy
+            want = False
+            if valid and todo and (beat * lanes + todo[0][1] + SIDE <= w) and not busy:
+                if hold is None:
+                    hold = int(rng.integers(1, 8)) if rng.random() < delay else 0
+                want, hold = (True, None) if hold == 0 else (False, hold - 1)
+            junk = (busy or not valid) and rng.random() < spurious
+            ctx.set(dut.col_valid, int(valid))
+            ctx.set(dut.column.as_value(), packed[beat] if valid else
+                    int(rng.integers(0, 1 << 62)) * int(rng.integers(0, 1 << 62)))
+            ctx.set(dut.start, int(want or junk))
+            ctx.set(dut.bin, todo[0][0] if want else int(rng.integers(bin_mask + 1)))
+            ctx.set(dut.lane, todo[0][1] if want else int(rng.integers(lanes)))
+            trace.append((want, valid) + tuple(ctx.get(s) for s in (
+                dut.busy, dut.busy_next, dut.busy_next2, dut.capturing, dut.last_column,
+                dut.last_two)))
+            if want:
+                b, lane = todo.pop(0)
+                starts.append((cycle, beat, lane, b))
+            if valid:
+                col_cycles.append(cycle)
+                beat += 1
+            await ctx.tick()
+            cycle += 1
+            if ctx.get(dut.o_valid):
+                outputs.append((cycle, ctx.get(dut.descriptor).to_bytes(PAIRS // 8, "little"),
+                                ctx.get(dut.o_bin)))
+            assert cycle < 400 * (len(wanted) + 2) + 2 * beats, "the engine stopped"
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-6)
+    sim.add_testbench(bench)
+    sim.run()
+    return dut, starts, outputs, col_cycles, falls, trace
+
+
+def _check_lanes(bins, lanes, band, wanted, rng, **kwargs):
+    """Run and check every descriptor, o_bin, the o_valid and busy-fall cycles against
+    orbacc.model.timing, and the look-ahead outputs against what busy and capturing do."""
+    dut, starts, outputs, col_cycles, falls, trace = _run_lanes(bins, lanes, band, wanted, rng,
+                                                                **kwargs)
+    assert [(b, lane) for *_, lane, b in starts] == list(wanted)
+    assert len(outputs) == len(starts)
+    xs = np.array([beat * lanes + lane + R for _, beat, lane, _ in starts])
+    want = model.describe_binned(band, np.full(len(xs), R), xs,
+                                 [b if b < bins else 0 for *_, b in starts], bins)
+    index = {c: n for n, c in enumerate(col_cycles)}
+    expected_falls, capture = [], {}
+    for (t0, beat, lane, b), (t, got, o_bin), row in zip(starts, outputs, want):
+        assert o_bin == b
+        assert got == row.tobytes(), f"start beat {beat} lane {lane} (x={beat * lanes + lane + R}) bin {b}"
+        n = timing.engine_beats(lanes, lane)
+        mine = col_cycles[index[t0]:index[t0] + n]
+        capture.update({c: n - k for k, c in enumerate(mine)})    # beats left, this one included
+        last = mine[-1]
+        assert t == last + timing.engine_result(lanes, lane)
+        expected_falls.append(last + timing.engine_free(lanes, lane))
+        if last == t0 + n - 1:                   # a beat in every cycle of the capture
+            assert t - t0 == timing.engine_latency(lanes, lane) == dut.lane_latency(lane)
+            assert (expected_falls[-1] - t0 == timing.engine_cycles(lanes, lane)
+                    == dut.lane_cycles_per_keypoint(lane))
+    assert falls == expected_falls
+    # busy_next, busy_next2: what busy becomes without a take; last_column, last_two: the next
+    # (the one after the next) valid beat is the patch's last; capturing: beats are to come.
+    takes = [i for i, tr in enumerate(trace) if tr[0]]
+    left = 0
+    for i, (take, valid, busy, nxt, nxt2, capturing, last1, last2) in enumerate(trace):
+        assert capturing == (left > 0)
+        assert last1 == (left == 1) and last2 == (left == 2)
+        if i + 1 < len(trace) and not take:
+            assert nxt == trace[i + 1][2]
+        if i + 2 < len(trace) and not take and not trace[i + 1][0]:
+            assert nxt2 == trace[i + 2][2]
+        if take:
+            left = capture[i] - 1
+        elif valid and left:
+            left -= 1
+    assert takes == [t0 for t0, *_ in starts]
+    return dut, starts
+
+
+def _lane_starts(bins, lanes, rng, rounds=1):
+    """Every lane ``rounds`` times in random order, each with a bin from _bins."""
+    order = [lane for _ in range(rounds) for lane in rng.permutation(lanes).tolist()]
+    return list(zip(_bins(bins, rng, len(order)), order))
+
+
+@pytest.mark.parametrize("lanes", LANES)
+@pytest.mark.parametrize("bins", [8, 32])
+def test_lanes_photograph_back_to_back(photos, bins, lanes):
+    """Blurred photographs, a beat every cycle, every lane started twice, each start in the
+    cycle busy falls: the starts come exactly engine_cycles(P, lane) apart."""
+    rng = np.random.default_rng(10 * lanes + bins)
+    wanted = _lane_starts(bins, lanes, rng, rounds=2)
+    band = _bands(photos, 300 * lanes * (len(wanted) + 1), rng)
+    dut, starts = _check_lanes(bins, lanes, band, wanted, rng)
+    gaps = np.diff([t for t, *_ in starts]).tolist()
+    assert gaps == [timing.engine_cycles(lanes, lane) for _, _, lane, _ in starts[:-1]]
+
+
+@pytest.mark.parametrize("lanes", LANES)
+def test_lanes_photograph_gaps(photos, lanes):
+    """Cycles without a beat (30 %), random delays before the starts, every lane."""
+    rng = np.random.default_rng(300 + lanes)
+    wanted = _lane_starts(32, lanes, rng)
+    band = _bands(photos, 400 * lanes * (len(wanted) + 1), rng)
+    _check_lanes(32, lanes, band, wanted, rng, gap=0.3, delay=0.3)
+
+
+@pytest.mark.parametrize("lanes", LANES)
+def test_lanes_noise(lanes):
+    """Uniform and extreme noise, every lane, back to back and with 20 % gaps: a column read
+    from the wrong lane, word or ring position, or overwritten too early, changes the bits."""
+    rng = np.random.default_rng(400 + lanes)
+    wanted = _lane_starts(32, lanes, rng)
+    _check_lanes(32, lanes, _noise(300 * lanes * (len(wanted) + 1), rng), wanted, rng)
+    wanted = _lane_starts(32, lanes, rng)
+    _check_lanes(32, lanes, _noise(400 * lanes * (len(wanted) + 1), rng), wanted, rng,
+                 gap=0.2, delay=0.2)
+
+
+@pytest.mark.parametrize("lanes", LANES)
+def test_lanes_360(photos, lanes):
+    """B = 360 at P lanes: quadrant starts, the bins with rows of their own and bins out of
+    range, every lane, back to back on a photograph and with gaps on noise."""
+    rng = np.random.default_rng(3600 + lanes)
+    bins = [0, 90, 180, 270, 1, 359, 120, 330, 211, 360, 511, 150, 210, 300, 45, 7]
+    order = rng.permutation(lanes).tolist()
+    wanted = list(zip(bins, order))
+    _check_lanes(360, lanes, _bands(photos, 300 * lanes * (lanes + 1), rng), wanted, rng)
+    wanted = list(zip(bins[::-1], rng.permutation(lanes).tolist()))
+    _check_lanes(360, lanes, _noise(400 * lanes * (lanes + 1), rng), wanted, rng, gap=0.2)
+
+
+def test_lanes_timing():
+    """orbacc.model.timing's engine functions: today's constants at one lane, the values of
+    every lane at 2, 4 and 8, and the engine's own schedule equal to them."""
+    assert timing.engine_beats(1, 0) == SIDE
+    assert (timing.engine_result(1, 0), timing.engine_free(1, 0)) == (timing.ENGINE_RESULT,
+                                                                      timing.ENGINE_FREE)
+    assert (timing.engine_latency(1, 0), timing.engine_cycles(1, 0)) == (302, 271)
+    expected = {2: ([19] * 2, 249), 4: ([10] * 4, 248), 8: ([5] * 4 + [6] * 4, 253)}
+    for lanes, (beats, free) in expected.items():
+        dut = BriefEngine(_lane_config(32, lanes))
+        assert dut.lanes == lanes and dut.ring == timing.engine_ring(lanes)
+        assert dut.resources["ring_columns"] == dut.ring == {2: 64, 4: 128, 8: 256}[lanes]
+        assert dut.resources["ring_words"] == dut.ring // lanes
+        for lane in range(lanes):
+            assert timing.engine_beats(lanes, lane) == beats[lane]
+            assert timing.engine_result(lanes, lane) == 266
+            assert timing.engine_free(lanes, lane) == free
+            assert dut.lane_latency(lane) == timing.engine_latency(lanes, lane) == beats[lane] + 265
+            assert (dut.lane_cycles_per_keypoint(lane) == timing.engine_cycles(lanes, lane)
+                    == beats[lane] - 1 + free)
+        assert len(dut.lane) == (lanes - 1).bit_length()
+        assert len(dut.column.as_value()) == 8 * SIDE * lanes
+        dut._MustUse__silence = True
+    for bad in (0, 3, 16, True):
+        with pytest.raises(ValueError, match=rf"^Lanes must be one of 1, 2, 4, 8, not {bad!r}$"):
+            timing.engine_beats(bad, 0)
+    for bad in (-1, 4, 1.0):
+        with pytest.raises(ValueError, match=rf"^Lane must be an integer in 0\.\.3, not "):
+            timing.engine_free(4, bad)
+
+
+@pytest.mark.parametrize("lanes", LANES)
+def test_lanes_verilog(tmp_path, monkeypatch, lanes):
+    """The Verilog at P lanes converts and lints clean."""
+    text = convert(BriefEngine(_lane_config(32, lanes)), "engine")
+    assert "module engine(" in text and "lane" in text
     path = tmp_path / "engine.v"
     path.write_text(text)
     monkeypatch.setattr(hwsim, "LINT_WAIVERS", _WAIVERS)
