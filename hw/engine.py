@@ -7,13 +7,22 @@ computes a descriptor in every beat from multiplexers over a 37 x 37 register wi
 copies one keypoint's patch as its columns stream by and then reads the 256 pairs from that
 copy, one pair per cycle. A pool of engines (built elsewhere) takes the keypoints in turn.
 
-Patch memory. The blurred stream delivers a whole column of 37 pixels per cycle, so the memory
-is written a column per cycle and addressed by column: words of 37 pixels (296 bits), split by
-rows into :data:`BANK_ROWS`-row banks (4 ``Memory`` of 10, 10, 10 and 7 rows). A pair needs two
-pixels at arbitrary positions in the same cycle, so each bank has two asynchronous read ports
-(LUT RAM; Yosys maps each read port to a copy of its own), and the byte of each point's row is
-selected by a 37:1 multiplexer in three registered stages (:data:`ROW_FANIN`: 2:1 in the read
-stage, then 4:1, then 5:1). This layout was chosen over
+Lanes. With P = ``pixels_per_clock`` lanes a beat of the blurred stream brings P columns (lane 0
+the leftmost) and a keypoint's left column may lie in any lane of its start beat; the engine
+captures whole beats, from the start beat to the one that holds the patch's 37th column
+(``orbacc.model.timing.engine_beats``: 37 beats at P = 1, 19 at 2, 10 at 4, 5 or 6 at 8), and
+everything the pool sees (``busy``, ``capturing``, ``last_column`` ...) counts beats. At P = 1
+the generated Verilog is the one-lane engine's, byte for byte.
+
+Patch memory. The blurred stream delivers P whole columns of 37 pixels per beat, so the memory
+is written a beat per cycle: words of P columns of 37 pixels (P x 296 bits), split by rows into
+:data:`BANK_ROWS`-row banks (4 ``Memory`` of 10, 10, 10 and 7 rows, each P columns wide).
+Column ``c`` of the ring is lane ``c % P`` of word ``c // P``. A pair needs two pixels at
+arbitrary positions in the same cycle, so each bank has two asynchronous read ports (LUT RAM;
+Yosys maps each read port to a copy of its own), and the byte of each point's row and column
+is selected by a multiplexer in three registered stages (:data:`ROW_FANIN`: 2:1 over rows, and
+P:1 over the lanes of the word, in the read stage, then 4:1, then 5:1 over rows). This layout
+was chosen over
 
 * block RAM: one column word is 296 bits, so a read port alone takes 5 RAMB36 (512 x 72, 64 of
   whose words would be used) on UltraScale+ or 9 EBR on ECP5, per engine and read port;
@@ -26,13 +35,16 @@ stage, then 4:1, then 5:1). This layout was chosen over
 The banks are for timing: each has its own copies of the write pointer and of the two read
 addresses, so that no register drives all of the LUT RAMs (592 TRELLIS_DPR16X4 on ECP5). The
 ring is written in every cycle (constant write enable), at the write pointer, which moves on
-only with a captured column; a cycle without a column or without a capture writes the slot
-that the next captured column overwrites, which no patch being read holds.
+only with a captured beat; a cycle without a beat or without a capture writes the word that
+the next captured beat overwrites, which no patch being read holds.
 
-The memory is a ring of :data:`RING` = 64 columns (the depth a LUT RAM has anyway): the next
-keypoint's patch is written behind the current one while its pairs are still being read, and
-only its 28th column (64 - 37 + 1) reaches the current patch's first column, so capture and
-evaluation overlap by :data:`RING` - 37 = 27 cycles less the read latency.
+The memory is a ring of :data:`RING` = 64 columns at P = 1 and 2 (the depth a LUT RAM has
+anyway), ``32 * P`` at 4 and 8 (``orbacc.model.timing.engine_ring``: a LUT RAM of 16 or 8 words
+costs as many LUTs as one of 32, and at P = 8 a ring of 8 words could not hold the next
+patch's beats beside the current one's 5 or 6): the next keypoint's patch is written behind the
+current one while its pairs are still being read, and at P = 1 only its 28th column
+(64 - 37 + 1) reaches the current patch's first column, so capture and evaluation overlap by
+:data:`RING` - 37 = 27 cycles less the read latency (at P lanes, ``ring / P`` - beats beats).
 
 Rotation table. A ``Memory`` ROM (block RAM) of one 24-bit word per pair, ``u1 v1 u2 v2``:
 offsets plus :data:`orbacc.model.brief.REACH` (0 .. 36; ``u`` the column, ``v`` the row), at
@@ -46,28 +58,50 @@ not a multiple of 4, or that fold no better than unfolded, are stored whole. A t
 than :data:`TABLE_BLOCK` words is split into blocks of that many, read in parallel and registered
 before the block of the address is selected (B = 360: 6 blocks).
 
-Schedule, in cycles (a column entering in every cycle of the capture):
+Schedule, in cycles (a beat entering in every cycle of the capture; N = ``engine_beats(P,
+lane)``, 37 at P = 1, and F the step at which ``busy`` falls, below):
 
-=========  ===================================================================================
-cycle      what happens (for a keypoint accepted in cycle 0)
-=========  ===================================================================================
-0 .. 36    capture: the start column and the next 36 valid columns are written to the ring
-37         the patch is complete; its evaluation is set up (table row, quadrant, ring base)
-38 + k     step ``k`` = 0 .. 255: the table word of pair ``k`` is addressed; the pipeline then
-           registers the words (the block RAMs' output registers), picks the block's, turns
-           it by the quadrant, adds the ring base, reads the two columns (cycle 43 + k),
-           selects the rows in three stages, compares, and shifts the bit into the
-           descriptor (:data:`PIPELINE`)
-302        ``o_valid`` (:attr:`BriefEngine.latency`)
-=========  ===================================================================================
+============  ================================================================================
+cycle         what happens (for a keypoint accepted in cycle 0)
+============  ================================================================================
+0 .. N - 1    capture: the start beat and the next N - 1 valid beats are written to the ring
+N             the patch is complete; its evaluation is set up (table row, quadrant, ring base
+              = word of the start beat x P + lane)
+N + 1 + k     step ``k`` = 0 .. 255: the table word of pair ``k`` is addressed; the pipeline
+              then registers the words (the block RAMs' output registers), picks the block's,
+              turns it by the quadrant, adds the ring base, reads the two words (cycle
+              N + 6 + k), selects the rows and the lane in three stages, compares, and shifts
+              the bit into the descriptor (:data:`PIPELINE`)
+N + 1 + F     ``busy`` low: a start may be taken again (:meth:`BriefEngine.lane_cycles_per_keypoint`)
+N + 265       ``o_valid`` (:meth:`BriefEngine.lane_latency`)
+============  ================================================================================
 
-``busy`` is a register, high from the accepting cycle until the evaluation issues step 233,
-the first step after which no read of the current patch comes later than 27 cycles: so a start
-is taken again :attr:`BriefEngine.cycles_per_keypoint` = 271 cycles after the previous one at
-the earliest, the sustained rate of one engine with a column per cycle. With gaps in
+``busy`` is a register, high from the accepting cycle until the evaluation issues step F, the
+first step that meets two bounds: no read of the current patch comes later than a capture
+started then may overwrite the patch's first word (``ring / P - N`` beats on: 27 at P = 1),
+and a capture started then, however short (``36 // P + 1`` beats), completes no sooner than the
+current evaluation's last step, so that an evaluation never waits; F is the largest over the
+start lanes, one number per P:
+
+===  =====  ===========  =======  ===================  =================  ================
+P    ring   N (lanes)    F        latency              cycles/keypoint    bound
+===  =====  ===========  =======  ===================  =================  ================
+1    64     37           233      302                  271                ring
+2    64     19           247      284                  267                ring
+4    128    10           246      275                  257                evaluation
+8    256    5 (0..3),    251      270 (0..3),          257 (0..3),        evaluation
+            6 (4..7)              271 (4..7)           258 (4..7)
+===  =====  ===========  =======  ===================  =================  ================
+
+so at P = 1 a start is taken again :attr:`BriefEngine.cycles_per_keypoint` = 271 cycles after
+the previous one at the earliest, the sustained rate of one engine with a column per cycle, and
+at P = 4 and 8 an engine evaluates nearly back to back (256 steps in 257 cycles). With gaps in
 ``col_valid`` the capture takes as many more cycles as there are gaps; the evaluation never
-waits (the previous one has always ended when a capture completes), so ``o_valid`` comes 266
-cycles after the patch's 37th column and ``busy`` falls 235 cycles after it.
+waits, so ``o_valid`` comes 266 cycles after the patch's last beat at any P
+(``orbacc.model.timing.engine_result``) and ``busy`` falls F + 2 cycles after it (235 at P = 1,
+``engine_free``). Where the next evaluation may be set up within 8 cycles of the last step (P = 4
+and 8), the stages that read the quadrant, the ring base and the bin after the step is issued
+read copies delayed by as many cycles.
 
 A start in a cycle with ``busy`` = 1 or ``col_valid`` = 0 is ignored: the pool that owns the
 engine decides what happens to a keypoint no engine takes (stall or drop and count).

@@ -12,6 +12,14 @@ Every descriptor is checked against :func:`orbacc.model.brief.describe_binned` a
 the fall of ``busy`` against the stated schedule (``latency``, ``cycles_per_keypoint``).
 Without simulation: the table folding reproduces every row of ``lut(B)`` for several B, the
 sizes, errors, and the Verilog (Verilator lint).
+
+At P = 2, 4 and 8 lanes (``pixels_per_clock``) the same stream comes P columns a beat and every
+start names the lane of its patch's left column: every lane, back to back and with gaps, on
+photographs and noise, at 8, 32 and 360 bins. Each descriptor against ``describe_binned``, each
+``o_valid`` and fall of ``busy`` exactly at ``orbacc.model.timing``'s ``engine_result`` and
+``engine_free`` cycles after the patch's last beat (``engine_latency`` and ``engine_cycles``
+after the start without gaps), and ``busy_next``, ``busy_next2``, ``capturing``,
+``last_column`` and ``last_two`` in every cycle against what ``busy`` and the capture do.
 """
 
 import numpy as np
@@ -259,6 +267,7 @@ def test_signature():
     assert len(dut.descriptor) == PAIRS == 256
     assert len(dut.column.as_value()) == 8 * SIDE
     assert (dut.latency, dut.cycles_per_keypoint) == (302, 271)
+    assert (dut.lanes, dut.ring) == (1, RING) and "lane" not in dut.signature.members
     dut._MustUse__silence = True
 
 
