@@ -51,6 +51,22 @@ must meet the partial sum of its own disc, whatever its band. The slowest term s
 ``ws_11 = 11 * s_0_10`` adds 11 pair sums times the three signed digits of 11, 33 operands,
 more than the 32 that five levels of two-operand adders after the pairs can take.
 
+**Lanes.** With ``P = config.pixels_per_clock`` > 1 a beat brings the ``P`` columns
+``b*P .. b*P + P - 1`` (lane 0 the leftmost) and the stage gives the moments of the ``P``
+discs centred on the columns of one earlier beat, ``K = ceil(15 / P)`` beats back: the first
+beat whose discs all end within beat ``b``. Each lane's column has the pipeline above up to
+``terms``, once, and its terms are shared by every disc that covers it. The chains advance
+``P`` columns per beat: there is a pair of chains per lane ``p`` of centres, and its register
+``d`` holds the partial sum of the centre that will be complete ``d`` beats later, taking each
+beat the sum of the terms of the entering beat's columns at the offsets
+``u = (K - d) * P + q - p`` (lane ``q``, ``|u| <= 15``): about ``31 / P + 1`` registers per
+chain. Those up-to-``P`` terms are summed before the chain by a balanced tree of two-operand
+registers over ``ceil(log2 P)`` stages ``lanes_1 ..`` between ``terms`` and ``chain`` (a
+subtree of the same terms at the same stage is built once and shared, as the ``t`` terms of
+neighbouring centres often are), so that a chain register still adds only its predecessor and
+one value. The latency grows by those stages, ``9 + ceil(log2 P)`` beats; at ``P = 1`` there
+are none and the hardware is the single-lane one above.
+
 All multiplications are by constants and written as shifts and adds. Register widths come
 from the exact value ranges of 8-bit pixels, computed at generation time.
 """
@@ -81,6 +97,13 @@ _STAGES = ("column", "pairs", "level_1", "level_2", "level_3", "level_4", "level
 #: Stage (1-based) of the pair sums and differences, and of the terms the chains take.
 _PAIRS = _STAGES.index("pairs") + 1
 _TERMS = _STAGES.index("terms") + 1
+
+
+def _stages(lanes):
+    """Register stages for ``lanes`` columns per beat: the single-lane ones with, before the
+    chain, the ``ceil(log2 lanes)`` levels that sum a beat's terms of one disc."""
+    levels = (lanes - 1).bit_length()
+    return _STAGES[:-1] + tuple(f"lanes_{n}" for n in range(1, levels + 1)) + _STAGES[-1:]
 
 
 def _bands():
@@ -161,6 +184,31 @@ class _Pipeline:
         return self.register(name, _sum([self.value(op, stage - 1) for op in operands]), stage,
                              sum(lo for lo, _ in ranges), sum(hi for _, hi in ranges))
 
+    def combine(self, name, a, b, stage):
+        """The operand ``a + b`` of two operands, a register ``name`` at ``stage``. Two
+        negative operands are added and the sum negated in the operand's sign, since an adder
+        cannot take two subtrahends (a negation before it would be a second carry chain)."""
+        if a[0] < 0 and b[0] < 0:
+            return (-1, self.add(name, (1, *a[1:]), (1, *b[1:]), stage=stage), 0)
+        return (1, self.add(name, a, b, stage=stage), 0)
+
+    def total(self, name, operands, stage, built):
+        """An operand summing ``operands`` (``(index, operand)`` pairs, ``len`` at most
+        ``2**n``), ready by ``stage``: a balanced tree of :meth:`combine` whose root is at
+        ``stage`` and whose leaves are read ``n`` stages earlier or later, registers
+        ``{name}_{first}_{last}`` named by the indices they sum. ``built`` maps the subtrees
+        made so far to their operands, so that equal sums at equal stages are one register."""
+        if len(operands) == 1:
+            return operands[0][1]
+        key = (stage, tuple((sign, id(term), shift) for _, (sign, term, shift) in operands))
+        if key not in built:
+            half = (len(operands) + 1) // 2
+            built[key] = self.combine(
+                f"{name}_{operands[0][0]}_{operands[-1][0]}",
+                self.total(name, operands[:half], stage - 1, built),
+                self.total(name, operands[half:], stage - 1, built), stage)
+        return built[key]
+
     def multiple(self, name, operand, k, stage):
         """The operand ``k * operand`` (constant ``k >= 1``, ``operand`` positive) at ``stage``:
         ``operand`` shifted, or a register ``name`` of shift-adds over the levels just before
@@ -205,36 +253,48 @@ class _Pipeline:
 class Moments(wiring.Component):
     """Compute the moments ``(m10, m01)`` of the radius-15 disc for a window sliding by columns.
 
-    Each ``en`` cycle one column enters the window at its right edge; the moments come out in
-    column order, one pair per ``en``, bit-exact with :func:`orbacc.model.moments.moments`.
+    Each ``en`` cycle a beat of ``P = config.pixels_per_clock`` columns enters the window at
+    its right edge; the moments come out in column order, ``P`` pairs per ``en``, bit-exact with
+    :func:`orbacc.model.moments.moments`.
 
-    **Alignment.** If the column of image column ``c`` (rows ``y - 15 .. y + 15``) is sampled
-    by the rising edge of an ``en = 1`` cycle, then right after the :attr:`latency`-th
-    ``en = 1`` edge counting that one, ``m10`` and ``m01`` hold the moments of the disc centred
-    on ``(c - 15, y)``, i.e. on the column that entered :attr:`centre_latency` ``= 15 +
-    latency`` ``en`` cycles earlier, and ``o_valid`` holds the ``i_valid`` presented with
-    column ``c``: the tag travels with the column that completes the disc, so the top tags a
-    centre ``x`` when column ``x + 15`` enters. The moments are those of the last 31 columns
-    that entered, whatever their tags; the component does not know line boundaries, so the
-    top uses only centres whose 31 columns lie in one line (``15 <= x < width - 15``).
+    **Alignment.** If the beat ``b`` of image columns ``b*P + q`` (lane ``q``, rows ``y - 15 ..
+    y + 15``) is sampled by the rising edge of an ``en = 1`` cycle, then right after the
+    :attr:`latency`-th ``en = 1`` edge counting that one, lane ``p`` of ``m10`` and ``m01``
+    holds the moments of the disc centred on ``((b - K)*P + p, y)``, ``K =``
+    :attr:`centre_beats` ``= ceil(15 / P)``, i.e. on lane ``p`` of the beat that entered
+    :attr:`centre_latency` ``= K + latency`` ``en`` cycles earlier, and ``o_valid`` bit ``p``
+    holds ``i_valid`` bit ``p`` presented with beat ``b``: the tags travel with the beat that
+    completes the discs (every disc of beat ``b - K`` ends within beat ``b``, since ``K*P >=
+    15``), so the top tags lane ``p`` of the centres ``x`` of beat ``x // P`` when beat
+    ``x // P + K`` enters. With ``P = 1``: centre ``c - 15`` after column ``c``, latency 9. The
+    moments are those of the last columns that entered, whatever their tags; the component does
+    not know line boundaries, so the top uses only centres whose 31 columns lie in one line
+    (``15 <= x < width - 15``).
+
+    The tags are one per lane rather than one per beat with lane numbers: the top marks the
+    keypoints of a beat (at most ``ceil(P / 2)``, never two adjacent, at lanes it knows) by
+    setting their bits, with no selection logic before or after, and ``P`` bits per stage are
+    no more than ``ceil(P / 2)`` tags of ``1 + log2 P`` bits each.
 
     Parameters
     ----------
     config : OrbConfig
-        The configuration (the disc does not depend on it).
+        Gives ``pixels_per_clock`` (``P``, the lanes of a beat); the disc does not depend on it.
 
     Attributes
     ----------
     en : Signal, in
-        A column enters this cycle; with ``en = 0`` every register holds.
-    i_valid : Signal, in
-        Tag of the disc that the entering column completes (centre 15 columns back).
-    column : View(COLUMN), in
-        The 31 raw pixels of the entering column, index 0 = top (``v = -15``).
-    o_valid : Signal, out
-        Tag of the disc on ``m10``, ``m01``.
-    m10, m01 : Signal(signed(MOMENT_BITS)), out
-        ``sum(u * I)`` and ``sum(v * I)`` over the disc (``v`` down).
+        A beat enters this cycle; with ``en = 0`` every register holds.
+    i_valid : Signal(P), in
+        Bit ``p``: tag of the disc centred on lane ``p`` of the beat ``centre_beats`` back,
+        which the entering beat completes (with ``P = 1``: the centre 15 columns back).
+    column : View(COLUMN), in, with ``P = 1``; View(ArrayLayout(COLUMN, P)) otherwise
+        The 31 raw pixels of each entering column, index 0 = top (``v = -15``).
+    o_valid : Signal(P), out
+        Tags of the discs on ``m10``, ``m01``, lane ``p`` in bit ``p``.
+    m10, m01 : Signal(signed(MOMENT_BITS)), out, with ``P = 1``; View(ArrayLayout(signed(MOMENT_BITS), P)) otherwise
+        ``sum(u * I)`` and ``sum(v * I)`` over each disc (``v`` down), lane ``p`` the disc
+        centred on lane ``p``'s column.
 
     Raises
     ------
@@ -242,7 +302,7 @@ class Moments(wiring.Component):
         If ``config`` is not an :class:`OrbConfig`.
     """
 
-    #: En-cycles from the entering column to the moments.
+    #: En-cycles from the entering column to the moments with one lane.
     LATENCY = len(_STAGES)
     assert LATENCY == model_timing.MOMENTS
 
@@ -251,13 +311,15 @@ class Moments(wiring.Component):
             self._MustUse__silence = True   # a rejected component is not an unused one
             raise TypeError(f"Configuration must be an OrbConfig, not {config!r}")
         self._config = config
+        self._lanes = lanes = config.pixels_per_clock
+        moment = signed(MOMENT_BITS)
         super().__init__({
             "en":      In(1),
-            "i_valid": In(1),
-            "column":  In(COLUMN),
-            "o_valid": Out(1),
-            "m10":     Out(signed(MOMENT_BITS)),
-            "m01":     Out(signed(MOMENT_BITS)),
+            "i_valid": In(lanes),
+            "column":  In(COLUMN if lanes == 1 else data.ArrayLayout(COLUMN, lanes)),
+            "o_valid": Out(lanes),
+            "m10":     Out(moment if lanes == 1 else data.ArrayLayout(moment, lanes)),
+            "m01":     Out(moment if lanes == 1 else data.ArrayLayout(moment, lanes)),
         })
 
     @property
@@ -266,83 +328,121 @@ class Moments(wiring.Component):
         return self._config
 
     @property
+    def lanes(self):
+        """Columns per beat, ``P`` (``config.pixels_per_clock``)."""
+        return self._lanes
+
+    @property
     def latency(self):
-        """``en`` cycles from the column at ``x + 15`` entering to the moments of centre ``x``
-        appearing: one per stage (column, pairs, five adder levels, terms, chain), 9."""
-        return len(_STAGES)
+        """``en`` cycles from the beat completing the discs to their moments: one per stage
+        (column, pairs, five adder levels, terms, ``ceil(log2 P)`` levels summing each beat's
+        terms of a disc, chain), ``9 + ceil(log2 P)``: 9, 10, 11, 12 for P = 1, 2, 4, 8."""
+        return len(_stages(self._lanes))
+
+    @property
+    def centre_beats(self):
+        """Beats from the beat of the centres to the beat completing their discs, which carries
+        their tags: ``ceil(15 / P)``; 15 (= ``RADIUS``), 8, 4, 2 for P = 1, 2, 4, 8."""
+        return -(-RADIUS // self._lanes)
 
     @property
     def centre_latency(self):
-        """``en`` cycles from the column at ``x`` entering to the moments of centre ``x``
-        appearing: ``RADIUS + latency``."""
-        return RADIUS + self.latency
+        """``en`` cycles from the beat of the centres entering to their moments appearing:
+        ``centre_beats + latency``; 24, 18, 15, 14 for P = 1, 2, 4, 8."""
+        return self.centre_beats + self.latency
 
-    def elaborate(self, platform):
-        m = Module()
-        pipe = _Pipeline(m, self.en)
-
-        column = Signal(COLUMN, name="in_r", reset_less=True)
-        with m.If(self.en):
-            m.d.sync += column.eq(self.column)
-
+    def _column(self, pipe, column, prefix):
+        """Build one lane's column pipeline up to ``terms``; return its operands ``u * s_h``
+        per ``k = |u|`` (1 .. 15) and ``t_h`` per band ``h``, registers named ``{prefix}...``."""
         def pixel(v):   # the entering column's pixel at row offset v, an operand of stage 1
-            return (1, _Term(f"in_r[{v + RADIUS}]", column[v + RADIUS], 1, 0, _PIXEL_MAX), 0)
+            return (1, _Term(f"{prefix}in_r[{v + RADIUS}]", column[v + RADIUS], 1, 0, _PIXEL_MAX),
+                    0)
 
         # -- pairs: the rows +-v together ------------------------------------------------------
-        pairs = [pipe.add("a_0", pixel(0))]
+        pairs = [pipe.add(f"{prefix}a_0", pixel(0))]
         diffs = [None]
         for v in range(1, RADIUS + 1):
-            pairs.append(pipe.add(f"a_{v}", pixel(v), pixel(-v)))
-            diffs.append(pipe.add(f"d_{v}", pixel(v), (-1, *pixel(-v)[1:])))
+            pairs.append(pipe.add(f"{prefix}a_{v}", pixel(v), pixel(-v)))
+            diffs.append(pipe.add(f"{prefix}d_{v}", pixel(v), (-1, *pixel(-v)[1:])))
         assert all(t.stage == _PAIRS for t in pairs + diffs[1:])
 
         # -- band sums: prefix sums over |v| of the pairs and of v * (difference) --------------
         # Each product is ready as early as its digits allow, ceil(log2(digits)) levels after
         # the pairs, so that the products of 3 digits (v = 11, 13) hold back as few sums as
         # possible.
-        s = pipe.prefix("s", [(1, a, 0) for a in pairs], 0)
-        products = [pipe.multiple(f"e_{v}", (1, diffs[v], 0), v,
+        s = pipe.prefix(f"{prefix}s", [(1, a, 0) for a in pairs], 0)
+        products = [pipe.multiple(f"{prefix}e_{v}", (1, diffs[v], 0), v,
                                   _PAIRS + (len(csd(v)) - 1).bit_length())
                     for v in range(1, RADIUS + 1)]
-        t = pipe.prefix("t", products, 1)
+        t = pipe.prefix(f"{prefix}t", products, 1)
 
         # -- terms: per offset u, u * s_h and t_h of its band h, all at the stage _TERMS -------
         band = _bands()
-        weighted = {k: pipe.multiple(f"ws_{k}", s(band[k]), k, _TERMS)
+        weighted = {k: pipe.multiple(f"{prefix}ws_{k}", s(band[k]), k, _TERMS)
                     for k in range(1, RADIUS + 1)}   # shared by the offsets +k and -k
         bands = {h: t(h) for h in set(band)}
+        return weighted, bands
 
-        # -- chain: transposed-form sums over the 31 window positions --------------------------
-        lo10 = hi10 = lo01 = hi01 = 0   # value range of the partial sums, for their widths
-        prev10 = prev01 = None
-        for d in range(DIAMETER - 1, -1, -1):   # from the oldest position (u = -15) to the output
-            u = RADIUS - d
-            terms10 = [] if prev10 is None else [(1, prev10)]
-            if u:  # u * s_h, from the multiple shared by +u and -u
-                sign, term, shift = weighted[abs(u)]
-                op = (sign if u > 0 else -sign, term, shift)
-                terms10.append(pipe.value(op, _TERMS))
+    def elaborate(self, platform):
+        m = Module()
+        pipe = _Pipeline(m, self.en)
+        lanes, stages = self._lanes, _stages(self._lanes)
+        summed = len(stages) - 1           # the stage of a beat's terms of one disc, summed
+
+        column = Signal(self.column.shape(), name="in_r", reset_less=True)
+        with m.If(self.en):
+            m.d.sync += column.eq(self.column)
+        if lanes == 1:
+            terms = [self._column(pipe, column, "")]
+        else:
+            terms = [self._column(pipe, column[q], f"l{q}_") for q in range(lanes)]
+
+        # -- chain: transposed-form sums over the window positions, one pair per lane ---------
+        band = _bands()
+        built10, built01 = {}, {}          # the trees' subtrees, shared between discs
+        for p in range(lanes):
+            name = "" if lanes == 1 else f"_l{p}"
+            # The last beat that holds a column of the disc, u >= -15, is the oldest position.
+            oldest = self.centre_beats + (lanes - 1 - p + RADIUS) // lanes
+            lo10 = hi10 = lo01 = hi01 = 0   # value range of the partial sums, for their widths
+            prev10 = prev01 = None
+            for d in range(oldest, -1, -1):   # from the oldest position to the output
+                group10, group01 = [], []    # (lane, operand) of the beat's columns in the disc
+                for q in range(lanes):
+                    u = (self.centre_beats - d) * lanes + q - p
+                    if abs(u) > RADIUS:
+                        continue
+                    weighted, bands = terms[q]
+                    if u:  # u * s_h, from the multiple shared by +u and -u
+                        sign, term, shift = weighted[abs(u)]
+                        group10.append((q, (sign if u > 0 else -sign, term, shift)))
+                    group01.append((q, bands[band[abs(u)]]))
+                terms10 = [] if prev10 is None else [(1, prev10)]
+                if group10:
+                    op = pipe.total(f"g10{name}_{d}", group10, summed, built10)
+                    terms10.append(pipe.value(op, summed))
+                    lo, hi = _scaled(op)
+                    lo10, hi10 = lo10 + lo, hi10 + hi
+                op = pipe.total(f"g01{name}_{d}", group01, summed, built01)
+                terms01 = ([] if prev01 is None else [(1, prev01)]) + [pipe.value(op, summed)]
                 lo, hi = _scaled(op)
-                lo10, hi10 = lo10 + lo, hi10 + hi
-            op = bands[band[abs(u)]]
-            terms01 = ([] if prev01 is None else [(1, prev01)]) + [pipe.value(op, _TERMS)]
-            lo, hi = _scaled(op)
-            lo01, hi01 = lo01 + lo, hi01 + hi
-            if d:
-                c10 = Signal(_shape(lo10, hi10), name=f"c10_{d}", reset_less=True)
-                c01 = Signal(_shape(lo01, hi01), name=f"c01_{d}", reset_less=True)
-            else:
-                # The model's claim, checked at generation time: 21 bits hold both moments.
-                assert max(_shape(lo10, hi10).width, _shape(lo01, hi01).width) <= MOMENT_BITS
-                c10, c01 = self.m10, self.m01
-            with m.If(self.en):
-                m.d.sync += [c10.eq(_sum(terms10)), c01.eq(_sum(terms01))]
-            prev10, prev01 = c10, c01
+                lo01, hi01 = lo01 + lo, hi01 + hi
+                if d:
+                    c10 = Signal(_shape(lo10, hi10), name=f"c10{name}_{d}", reset_less=True)
+                    c01 = Signal(_shape(lo01, hi01), name=f"c01{name}_{d}", reset_less=True)
+                else:
+                    # The model's claim, checked at generation time: 21 bits hold both moments.
+                    assert max(_shape(lo10, hi10).width, _shape(lo01, hi01).width) <= MOMENT_BITS
+                    c10, c01 = ((self.m10, self.m01) if lanes == 1
+                                else (self.m10[p], self.m01[p]))
+                with m.If(self.en):
+                    m.d.sync += [c10.eq(_sum(terms10)), c01.eq(_sum(terms01))]
+                prev10, prev01 = c10, c01
 
-        # -- validity: the tag of the completing column, one register per stage --------------
+        # -- validity: the tags of the completing beat, one register per stage ---------------
         valid = self.i_valid
-        for k, stage in enumerate(_STAGES):
-            tag = self.o_valid if k == len(_STAGES) - 1 else Signal(name=f"valid_{stage}")
+        for k, stage in enumerate(stages):
+            tag = self.o_valid if k == len(stages) - 1 else Signal(lanes, name=f"valid_{stage}")
             with m.If(self.en):
                 m.d.sync += tag.eq(valid)
             valid = tag
