@@ -423,10 +423,12 @@ class Moments(wiring.Component):
                     terms10.append(pipe.value(op, summed))
                     lo, hi = _scaled(op)
                     lo10, hi10 = lo10 + lo, hi10 + hi
-                op = pipe.total(f"g01{name}_{d}", group01, summed, built01)
-                terms01 = ([] if prev01 is None else [(1, prev01)]) + [pipe.value(op, summed)]
-                lo, hi = _scaled(op)
-                lo01, hi01 = lo01 + lo, hi01 + hi
+                terms01 = [] if prev01 is None else [(1, prev01)]
+                if group01:   # none when the disc ends a beat early (d = 0, K * P > 15 + p)
+                    op = pipe.total(f"g01{name}_{d}", group01, summed, built01)
+                    terms01.append(pipe.value(op, summed))
+                    lo, hi = _scaled(op)
+                    lo01, hi01 = lo01 + lo, hi01 + hi
                 if d:
                     c10 = Signal(_shape(lo10, hi10), name=f"c10{name}_{d}", reset_less=True)
                     c01 = Signal(_shape(lo01, hi01), name=f"c01{name}_{d}", reset_less=True)
