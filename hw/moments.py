@@ -43,7 +43,9 @@ level_5   ``t`` sums; ``ws_11_hi``, ``ws_13_hi``, the two upper digits of ``ws_1
 terms     ``ws_k = k * s_0_h`` for k = 1 .. 15 and the band ``h`` of the offsets ``+-k``
           (shift-adds; a power of two is ``s_0_h`` shifted), shared by ``u = k`` and ``-k``;
           the last ``t`` sums, ``t_1_13 .. t_1_15``
-chain     ``c10_d``, ``c01_d`` (d = 1 .. 30) and ``m10``, ``m01`` (d = 0)
+lanes_n   (P > 1 only, n = 1 .. log2 P) the sums of a beat's terms of one disc, ``g10_...``,
+          ``g01_...``
+chain     ``c10_d``, ``c01_d`` (d = 1 .. 30) and ``m10``, ``m01`` (d = 0); per lane at P > 1
 ========  =============================================================================
 
 The chains take every term at one stage, ``terms``: the term of the column at offset ``u``
@@ -51,21 +53,26 @@ must meet the partial sum of its own disc, whatever its band. The slowest term s
 ``ws_11 = 11 * s_0_10`` adds 11 pair sums times the three signed digits of 11, 33 operands,
 more than the 32 that five levels of two-operand adders after the pairs can take.
 
-**Lanes.** With ``P = config.pixels_per_clock`` > 1 a beat brings the ``P`` columns
-``b*P .. b*P + P - 1`` (lane 0 the leftmost) and the stage gives the moments of the ``P``
-discs centred on the columns of one earlier beat, ``K = ceil(15 / P)`` beats back: the first
-beat whose discs all end within beat ``b``. Each lane's column has the pipeline above up to
-``terms``, once, and its terms are shared by every disc that covers it. The chains advance
-``P`` columns per beat: there is a pair of chains per lane ``p`` of centres, and its register
-``d`` holds the partial sum of the centre that will be complete ``d`` beats later, taking each
-beat the sum of the terms of the entering beat's columns at the offsets
-``u = (K - d) * P + q - p`` (lane ``q``, ``|u| <= 15``): about ``31 / P + 1`` registers per
-chain. Those up-to-``P`` terms are summed before the chain by a balanced tree of two-operand
-registers over ``ceil(log2 P)`` stages ``lanes_1 ..`` between ``terms`` and ``chain`` (a
-subtree of the same terms at the same stage is built once and shared, as the ``t`` terms of
-neighbouring centres often are), so that a chain register still adds only its predecessor and
-one value. The latency grows by those stages, ``9 + ceil(log2 P)`` beats; at ``P = 1`` there
-are none and the hardware is the single-lane one above.
+**Lanes.** With ``P = config.pixels_per_clock`` > 1 a beat ``b`` brings the ``P`` columns
+``b*P .. b*P + P - 1`` (lane 0 the leftmost), and the stage gives the moments of the ``P``
+discs centred on the columns of beat ``b - K``, ``K = ceil(15 / P)``: the latest beat whose
+discs all end within beat ``b`` (``K * P >= 15``). Each lane ``q``'s column has the pipeline
+above up to ``terms``, once (registers ``l{q}_...``), and its terms are shared by every disc
+that covers it. The chains advance ``P`` columns per beat: a pair of chains per lane ``p`` of
+centres (``c10_l{p}_{d}``, ``c01_l{p}_{d}``), whose register ``d`` holds the partial sum of
+the centre that will be complete ``d`` beats later and takes, each beat, the sum of the
+entering beat's terms for that disc: those of the columns at the offsets
+``u = (K - d) * P + q - p`` with ``|u| <= 15``, registers ``d = 0 .. K + (P + 14 - p) // P``
+(17 and 16 at P = 2, 33 per moment for the two lanes against 31 for one). Those up-to-``P``
+terms are summed before the chain by a balanced tree of two-operand registers
+(``g10_l{p}_{d}_{q0}_{q1}``: lanes ``q0 .. q1``) over the ``ceil(log2 P)`` stages ``lanes_1``
+.. between ``terms`` and ``chain``, so that a chain register still adds only its predecessor
+and one value; a subtree over the same terms at the same stage is built once and shared (the
+``t_h`` of neighbouring offsets in one band often are). A lane whose disc ends a beat early
+(``K * P > 15 + p``: lane 0, as ``K * P = 16`` at P = 2, 4, 8) takes nothing at ``d = 0``, which only delays it, so
+that all lanes of a beat come out together. The latency grows by the tree's stages,
+``9 + ceil(log2 P)`` beats; with ``P = 1`` there are none, and the hardware is the one lane
+described above, register for register.
 
 All multiplications are by constants and written as shifts and adds. Register widths come
 from the exact value ranges of 8-bit pixels, computed at generation time.
