@@ -6,6 +6,11 @@ columns have entered is compared with ``moments.moments`` on the same rows, toge
 real photograph and from adversarial columns: all 255, all 0, alternating columns, rows and
 pixels, and the step edges that give the extreme moments +-624240. The tag ``i_valid`` of the
 column that completes a disc comes out as that disc's ``o_valid``.
+
+With lanes (P = 2, 4, 8 columns per beat) the same bands go in P columns per ``en`` and every
+lane of every beat is compared; the adversarial band adds steps that move one lane at a time,
+so that every lane reaches the extreme moments, and ramps and checkerboards, and each lane's
+tag bit must come out with its own lane's disc.
 """
 
 import numpy as np
