@@ -344,13 +344,17 @@ class Moments(wiring.Component):
         """``en`` cycles from the beat completing the discs to their moments: one per stage
         (column, pairs, five adder levels, terms, ``ceil(log2 P)`` levels summing each beat's
         terms of a disc, chain), ``9 + ceil(log2 P)``: 9, 10, 11, 12 for P = 1, 2, 4, 8."""
-        return len(_stages(self._lanes))
+        latency = len(_stages(self._lanes))
+        assert latency == model_timing.moments_latency(self._lanes)
+        return latency
 
     @property
     def centre_beats(self):
         """Beats from the beat of the centres to the beat completing their discs, which carries
         their tags: ``ceil(15 / P)``; 15 (= ``RADIUS``), 8, 4, 2 for P = 1, 2, 4, 8."""
-        return -(-RADIUS // self._lanes)
+        beats = -(-RADIUS // self._lanes)
+        assert beats == model_timing.moments_centre_beats(self._lanes)
+        return beats
 
     @property
     def centre_latency(self):

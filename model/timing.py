@@ -21,7 +21,7 @@ __all__ = ["INPUT", "LINE_BUFFER", "WINDOW", "FAST", "NMS", "GAUSSIAN", "MOMENTS
            "DESCRIPTION_OFFSET", "START_OFFSET", "ENGINE_COLUMNS", "ENGINE_RESULT", "ENGINE_FREE",
            "DECISION_MARGIN", "QUEUE_BUFFER", "QUEUE_READ_STAGES", "describe_delay", "timing",
            "ENGINE_LANES", "engine_ring", "engine_beats", "engine_result", "engine_free",
-           "engine_latency", "engine_cycles"]
+           "engine_latency", "engine_cycles", "moments_latency", "moments_centre_beats"]
 
 #: Input register: clock cycles from the cycle in which the input accepts a beat (and decides
 #: that the pipeline advances) to the cycle in which the pipeline takes it (``hw/top.py``).
@@ -81,7 +81,7 @@ _ENGINE_READ_DELAY = 5
 _ENGINE_MIN_WORDS = 32
 
 
-def _engine_lanes(lanes, lane=0):
+def _check_lanes(lanes, lane=0):
     if isinstance(lanes, bool) or lanes not in ENGINE_LANES:
         raise ValueError(f"Lanes must be one of 1, 2, 4, 8, not {lanes!r}")
     if isinstance(lane, bool) or not isinstance(lane, int) or not 0 <= lane < lanes:
@@ -96,7 +96,7 @@ def engine_ring(lanes):
     costs as many LUTs as one of 32, so the deeper ring is free; at 8 lanes a ring of 64
     columns (8 words) could not even hold the next patch's 6 beats beside the current one.
     """
-    _engine_lanes(lanes)
+    _check_lanes(lanes)
     return max(64, _ENGINE_MIN_WORDS * lanes)
 
 
@@ -107,7 +107,7 @@ def engine_beats(lanes, lane):
     ``(lane + 36) // lanes + 1``: 37 at one lane, 19 at two, 10 at four, 5 at eight for lanes
     0 .. 3 and 6 for lanes 4 .. 7.
     """
-    _engine_lanes(lanes, lane)
+    _check_lanes(lanes, lane)
     return (lane + ENGINE_COLUMNS - 1) // lanes + 1
 
 
@@ -115,7 +115,7 @@ def engine_result(lanes, lane):
     """Clock cycles from the patch's last beat to the engine's ``o_valid``, whatever the lanes
     (:data:`ENGINE_RESULT`, 266): the evaluation is set up a cycle after the last beat and
     takes as long at any width."""
-    _engine_lanes(lanes, lane)
+    _check_lanes(lanes, lane)
     return ENGINE_RESULT
 
 
@@ -132,7 +132,7 @@ def engine_free(lanes, lane):
     number per width: 233 at one lane (the ring), 247 at two (the ring), 246 at four and 251 at
     eight (the evaluation). Counted from the last beat: F + 2.
     """
-    _engine_lanes(lanes, lane)
+    _check_lanes(lanes, lane)
     words = engine_ring(lanes) // lanes
     overwrite = max(_ENGINE_PAIRS - 1 + _ENGINE_READ_DELAY - (words - engine_beats(lanes, n))
                     for n in range(lanes))
@@ -151,6 +151,21 @@ def engine_cycles(lanes, lane):
     beat in every cycle of the capture: ``engine_beats - 1 + engine_free`` (271 at one
     lane), the sustained rate of one engine."""
     return engine_beats(lanes, lane) - 1 + engine_free(lanes, lane)
+
+
+def moments_latency(lanes):
+    """En-cycles from the beat that completes a disc to its moments (``hw/moments.py``) at
+    ``lanes`` pixels per beat: :data:`MOMENTS` and ``ceil(log2 lanes)`` stages that sum each
+    beat's terms of a disc (9, 10, 11, 12 at 1, 2, 4, 8)."""
+    _check_lanes(lanes)
+    return MOMENTS + (lanes - 1).bit_length()
+
+
+def moments_centre_beats(lanes):
+    """Beats from the beat of a disc's centre to the beat that completes the disc:
+    ``ceil(15 / lanes)`` (15, 8, 4, 2)."""
+    _check_lanes(lanes)
+    return -(-_moments.RADIUS // lanes)
 
 
 def _stages(config):

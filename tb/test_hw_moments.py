@@ -216,6 +216,16 @@ def test_moments_latency():
     Fragment.get(dut, None)   # elaborates (and so uses) the component
 
 
+def test_moments_timing_functions():
+    """The model's moments timing at every width (what the top and the cycle model will read),
+    and its one-line error for a width no stage has."""
+    from orbacc.model import timing as model_timing
+    assert [model_timing.moments_latency(n) for n in (1, 2, 4, 8)] == [9, 10, 11, 12]
+    assert [model_timing.moments_centre_beats(n) for n in (1, 2, 4, 8)] == [15, 8, 4, 2]
+    with pytest.raises(ValueError, match=r"^Lanes must be one of 1, 2, 4, 8, not 3$"):
+        model_timing.moments_latency(3)
+
+
 def test_moments_rejects_bad_config():
     with pytest.raises(TypeError, match=r"^Configuration must be an OrbConfig, not None$"):
         Moments(None)
