@@ -108,7 +108,7 @@ engine decides what happens to a keypoint no engine takes (stall or drop and cou
 """
 
 import numpy as np
-from amaranth.hdl import C, Array, Cat, Module, Mux, Signal, unsigned
+from amaranth.hdl import C, Array, Cat, Const, Module, Mux, Signal, unsigned
 from amaranth.lib import data, wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
@@ -235,6 +235,14 @@ class BriefEngine(wiring.Component):
         Build the rotation table inside the engine (default). With ``False`` the engine reads
         it through ``t_addr`` and ``t_data`` from memories built elsewhere
         (:meth:`table_memories`), so that one dual-port table serves two engines.
+    late_bin : bool
+        The keypoint's bin comes after its start in one ``bin_valid`` pulse, during the
+        capture or after it, and the evaluation waits for it (``False``, the default: the bin
+        comes with the start and again during the capture, the last one before the patch's
+        last beat counting). With lanes the bin comes after the capture (the moments of a
+        keypoint are complete only ⌈30/P⌉ beats and the CORDIC after its start, a capture
+        lasts ⌈37/P⌉ beats): ``o_valid`` and the fall of ``busy`` then count from the later of
+        the patch's last beat and the cycle after the bin (:func:`orbacc.model.timing.engine_ready`).
 
     Raises
     ------
@@ -262,7 +270,9 @@ class BriefEngine(wiring.Component):
         ``col_valid`` = 1 before the patch's last beat (the last one taken counts): the
         core knows a keypoint's bin only when most of its patch has gone by.
     bin_valid : In(1)
-        ``bin`` is (again) the bin of the keypoint in capture.
+        ``bin`` is (again) the bin of the keypoint in capture; with ``late_bin``, the bin of
+        the keypoint taken last, exactly once after its start (a pulse before the next start
+        is not allowed; one while no keypoint waits for its bin is ignored).
     busy : Out(1)
         A start would be ignored. A register (no path from the inputs).
     capturing : Out(1)
@@ -306,7 +316,7 @@ class BriefEngine(wiring.Component):
     assert CYCLES_PER_KEYPOINT - (SIDE - 1) == model_timing.ENGINE_FREE
     assert SIDE == model_timing.ENGINE_COLUMNS
 
-    def __init__(self, config, *, own_table=True):
+    def __init__(self, config, *, own_table=True, late_bin=False):
         # A rejected component was never meant to be used: silence Amaranth's unused warning.
         if not isinstance(config, OrbConfig):
             self._MustUse__silence = True
@@ -343,6 +353,7 @@ class BriefEngine(wiring.Component):
         words = sum(uv[..., i] << (i * _COORD_BITS) for i in range(4))
         self._words = [int(w) for w in words.ravel()]                 # address row * 256 + k
         self._own_table = bool(own_table)
+        self._late_bin = bool(late_bin)
         blocks = -(-len(self._words) // TABLE_BLOCK)
         table = {} if self._own_table else {
             "t_addr": Out(self.block_bits),
@@ -567,9 +578,20 @@ class BriefEngine(wiring.Component):
             m.d.sync += left.eq(left - 1)
             with m.If(left == 1):
                 m.d.sync += [capturing.eq(0), pending.eq(1)]
-            with m.Elif(self.bin_valid):
+            with m.Elif(Const(0) if self._late_bin else self.bin_valid):
                 # Not with the last beat: cap_row and cap_quad need a cycle after it.
                 m.d.sync += cap_bin.eq(self.bin)
+        # With late_bin: got, the keypoint's bin is in cap_bin; ready, a cycle later, its table
+        # row and quadrant are in cap_row and cap_quad too, and the evaluation may be set up.
+        if self._late_bin:
+            got = Signal(name="bin_got")
+            ready = Signal(name="bin_ready")
+            with m.If(take):
+                m.d.sync += [got.eq(0), ready.eq(0)]
+            with m.Else():
+                m.d.sync += ready.eq(got)
+                with m.If(self.bin_valid & ~got):
+                    m.d.sync += [cap_bin.eq(self.bin), got.eq(1)]
 
         # The bin's table row and quadrant, registered from cap_bin (stable from the cycle
         # after its last load, before the patch's last column, until the evaluation is set up).
@@ -591,7 +613,7 @@ class BriefEngine(wiring.Component):
         m.d.sync += [cap_row.eq(row_of), cap_quad.eq(quad_of)]
 
         # -- evaluation: one table word per cycle ----------------------------------------------
-        with m.If(pending & ~active):
+        with m.If((pending & ready if self._late_bin else pending) & ~active):
             m.d.sync += [pending.eq(0), active.eq(1), step.eq(0), ev_base.eq(cap_base),
                          ev_row.eq(cap_row), ev_quad.eq(cap_quad), ev_bin.eq(cap_bin)]
         with m.If(active):

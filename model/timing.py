@@ -21,7 +21,8 @@ __all__ = ["INPUT", "LINE_BUFFER", "WINDOW", "FAST", "NMS", "GAUSSIAN", "MOMENTS
            "DESCRIPTION_OFFSET", "START_OFFSET", "ENGINE_COLUMNS", "ENGINE_RESULT", "ENGINE_FREE",
            "DECISION_MARGIN", "QUEUE_BUFFER", "QUEUE_READ_STAGES", "describe_delay", "timing",
            "ENGINE_LANES", "engine_ring", "engine_beats", "engine_result", "engine_free",
-           "engine_latency", "engine_cycles", "moments_latency", "moments_centre_beats"]
+           "engine_latency", "engine_cycles", "engine_ready", "moments_latency",
+           "moments_centre_beats"]
 
 #: Input register: clock cycles from the cycle in which the input accepts a beat (and decides
 #: that the pipeline advances) to the cycle in which the pipeline takes it (``hw/top.py``).
@@ -138,6 +139,14 @@ def engine_free(lanes, lane):
                     for n in range(lanes))
     shortest = min(engine_beats(lanes, n) for n in range(lanes))
     return max(overwrite, _ENGINE_PAIRS - shortest) + 2
+
+
+def engine_ready(last_beat, bin_cycle=None):
+    """The cycle from which :func:`engine_result` and :func:`engine_free` count: the patch's
+    last beat, or, for an engine whose bin comes after its start (``late_bin``), the cycle
+    after the bin's ``bin_valid`` if that is later (the bin's table row and quadrant take a
+    cycle)."""
+    return last_beat if bin_cycle is None else max(last_beat, bin_cycle + 1)
 
 
 def engine_latency(lanes, lane):

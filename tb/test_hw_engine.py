@@ -307,17 +307,21 @@ def _lane_config(bins, lanes):
     return OrbConfig(width=640, height=480, angle_bins=bins, pixels_per_clock=lanes)
 
 
-def _run_lanes(bins, lanes, band, wanted, rng, gap=0.0, delay=0.0, spurious=0.3):
+def _run_lanes(bins, lanes, band, wanted, rng, gap=0.0, delay=0.0, spurious=0.3, late=None):
     """Stream ``band``'s columns P a beat, starting a keypoint with each ``(bin, lane)`` of
     ``wanted`` in turn, as soon as ``busy`` is low (or, with probability ``delay``, a few beats
     later) while its patch fits in the band.
 
-    Returns the engine, the taken starts ``[(cycle, beat, lane, bin)]``, the outputs
+    With ``late`` = (lo, hi) the engine is built with ``late_bin`` and each keypoint's bin comes
+    in one ``bin_valid`` pulse lo .. hi cycles after its start (during the capture or after).
+
+    Returns the engine, the taken starts ``[(cycle, beat, lane, bin)]`` (with ``late``, also
+    the cycle of the bin), the outputs
     ``[(cycle, bytes, o_bin)]``, the valid beats' cycles, the cycles where ``busy`` fell, and a
     trace per cycle of ``(take, valid, busy, busy_next, busy_next2, capturing, last_column,
     last_two)``.
     """
-    dut = BriefEngine(_lane_config(bins, lanes))
+    dut = BriefEngine(_lane_config(bins, lanes), late_bin=late is not None)
     bin_mask = (1 << dut.config.bin_bits) - 1
     w = band.shape[1]
     assert w % lanes == 0
@@ -329,6 +333,7 @@ def _run_lanes(bins, lanes, band, wanted, rng, gap=0.0, delay=0.0, spurious=0.3)
     async def bench(ctx):
         todo = list(wanted)
         cycle, beat, was_busy, hold = 0, 0, False, None
+        bin_at = {}                                   # cycle -> the late bin due then
         while (todo and beat < beats) or len(outputs) < len(starts):
             valid = beat < beats and rng.random() >= gap
             busy = ctx.get(dut.busy)
@@ -345,14 +350,25 @@ def _run_lanes(bins, lanes, band, wanted, rng, gap=0.0, delay=0.0, spurious=0.3)
             ctx.set(dut.column.as_value(), packed[beat] if valid else
                     int(rng.integers(0, 1 << 62)) * int(rng.integers(0, 1 << 62)))
             ctx.set(dut.start, int(want or junk))
-            ctx.set(dut.bin, todo[0][0] if want else int(rng.integers(bin_mask + 1)))
+            due = bin_at.pop(cycle, None)
+            if late is None:
+                ctx.set(dut.bin, todo[0][0] if want else int(rng.integers(bin_mask + 1)))
+            else:
+                # The start's own bin input is junk: only the pulse counts.
+                ctx.set(dut.bin, due if due is not None else int(rng.integers(bin_mask + 1)))
+                ctx.set(dut.bin_valid, int(due is not None))
             ctx.set(dut.lane, todo[0][1] if want else int(rng.integers(lanes)))
             trace.append((want, valid) + tuple(ctx.get(s) for s in (
                 dut.busy, dut.busy_next, dut.busy_next2, dut.capturing, dut.last_column,
                 dut.last_two)))
             if want:
                 b, lane = todo.pop(0)
-                starts.append((cycle, beat, lane, b))
+                if late is None:
+                    starts.append((cycle, beat, lane, b))
+                else:
+                    t_bin = cycle + int(rng.integers(late[0], late[1] + 1))
+                    bin_at[t_bin] = b
+                    starts.append((cycle, beat, lane, b, t_bin))
             if valid:
                 col_cycles.append(cycle)
                 beat += 1
@@ -375,23 +391,28 @@ def _check_lanes(bins, lanes, band, wanted, rng, **kwargs):
     orbacc.model.timing, and the look-ahead outputs against what busy and capturing do."""
     dut, starts, outputs, col_cycles, falls, trace = _run_lanes(bins, lanes, band, wanted, rng,
                                                                 **kwargs)
-    assert [(b, lane) for *_, lane, b in starts] == list(wanted)
+    # Without a late bin, no bin cycle: the counts start at the patch's last beat.
+    starts = [s if len(s) == 5 else (*s, None) for s in starts]
+    assert [(b, lane) for _, _, lane, b, _ in starts] == list(wanted)
     assert len(outputs) == len(starts)
-    xs = np.array([beat * lanes + lane + R for _, beat, lane, _ in starts])
+    xs = np.array([beat * lanes + lane + R for _, beat, lane, _, _ in starts])
     want = model.describe_binned(band, np.full(len(xs), R), xs,
-                                 [b if b < bins else 0 for *_, b in starts], bins)
+                                 [b if b < bins else 0 for _, _, _, b, _ in starts], bins)
     index = {c: n for n, c in enumerate(col_cycles)}
     expected_falls, capture = [], {}
-    for (t0, beat, lane, b), (t, got, o_bin), row in zip(starts, outputs, want):
+    waited = 0
+    for (t0, beat, lane, b, t_bin), (t, got, o_bin), row in zip(starts, outputs, want):
         assert o_bin == b
         assert got == row.tobytes(), f"start beat {beat} lane {lane} (x={beat * lanes + lane + R}) bin {b}"
         n = timing.engine_beats(lanes, lane)
         mine = col_cycles[index[t0]:index[t0] + n]
         capture.update({c: n - k for k, c in enumerate(mine)})    # beats left, this one included
         last = mine[-1]
-        assert t == last + timing.engine_result(lanes, lane)
-        expected_falls.append(last + timing.engine_free(lanes, lane))
-        if last == t0 + n - 1:                   # a beat in every cycle of the capture
+        ready = timing.engine_ready(last, t_bin)
+        waited += ready > last
+        assert t == ready + timing.engine_result(lanes, lane)
+        expected_falls.append(ready + timing.engine_free(lanes, lane))
+        if last == t0 + n - 1 and ready == last:  # a beat every cycle of the capture, no wait
             assert t - t0 == timing.engine_latency(lanes, lane) == dut.lane_latency(lane)
             assert (expected_falls[-1] - t0 == timing.engine_cycles(lanes, lane)
                     == dut.lane_cycles_per_keypoint(lane))
@@ -412,6 +433,8 @@ def _check_lanes(bins, lanes, band, wanted, rng, **kwargs):
         elif valid and left:
             left -= 1
     assert takes == [t0 for t0, *_ in starts]
+    if kwargs.get("late"):
+        assert waited, "no evaluation waited for its bin"
     return dut, starts
 
 
@@ -431,7 +454,7 @@ def test_lanes_photograph_back_to_back(photos, bins, lanes):
     band = _bands(photos, 300 * lanes * (len(wanted) + 1), rng)
     dut, starts = _check_lanes(bins, lanes, band, wanted, rng)
     gaps = np.diff([t for t, *_ in starts]).tolist()
-    assert gaps == [timing.engine_cycles(lanes, lane) for _, _, lane, _ in starts[:-1]]
+    assert gaps == [timing.engine_cycles(lanes, lane) for _, _, lane, *_ in starts[:-1]]
 
 
 @pytest.mark.parametrize("lanes", LANES)
@@ -466,6 +489,18 @@ def test_lanes_360(photos, lanes):
     _check_lanes(360, lanes, _bands(photos, 300 * lanes * (lanes + 1), rng), wanted, rng)
     wanted = list(zip(bins[::-1], rng.permutation(lanes).tolist()))
     _check_lanes(360, lanes, _noise(400 * lanes * (lanes + 1), rng), wanted, rng, gap=0.2)
+
+
+@pytest.mark.parametrize("lanes", LANES)
+def test_lanes_late_bin(photos, lanes):
+    """late_bin: each bin in one pulse 1 to 60 cycles after its start, during the capture (which
+    lasts 5 to 19 beats) or after it, with gaps in the beats: the descriptor of that bin, and
+    o_valid and the fall of busy counted from the later of the patch's last beat and the cycle
+    after the bin (engine_ready); some evaluations wait for their bin."""
+    rng = np.random.default_rng(70 + lanes)
+    wanted = _lane_starts(32, lanes, rng, rounds=3)
+    band = _bands(photos, 400 * lanes * (len(wanted) + 1), rng)
+    _check_lanes(32, lanes, band, wanted, rng, gap=0.2, delay=0.3, late=(1, 60))
 
 
 def test_lanes_timing():
