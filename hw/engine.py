@@ -286,6 +286,9 @@ class BriefEngine(wiring.Component):
         The next beat taken (``col_valid``) is the patch's last: ``capturing`` then falls.
         From registers only, so that the pool can compute what ``capturing`` becomes both
         when ``col_valid`` is 1 and when it is 0 before it knows which.
+    bound, bound_next : Out(1), only with ``late_bin``
+        The engine copies its patch or waits for its bin, both of which need the stream to
+        move on; what ``bound`` will be in the next cycle unless a start is taken in this one.
     busy_next2, last_two : Out(1)
         The same a cycle further ahead: what ``busy`` will be in two cycles unless a start is
         taken in this or the next one, and whether the patch's last beat is the one after
@@ -380,6 +383,7 @@ class BriefEngine(wiring.Component):
             "descriptor": Out(unsigned(PAIRS)),
             "o_bin":      Out(unsigned(config.bin_bits)),
             **table,
+            **({"bound": Out(1), "bound_next": Out(1)} if self._late_bin else {}),
         })
 
     @property
@@ -747,6 +751,17 @@ class BriefEngine(wiring.Component):
         m.d.sync += self.o_valid.eq(valid & last)
         with m.If(valid & last):
             m.d.sync += self.o_bin.eq(ev_bin)
+        if self._late_bin:
+            # bound: the engine needs the stream to move on (it copies its patch, or waits for
+            # its bin, which comes through the en-driven moments and CORDIC); bound_next, what
+            # it will be unless a start is taken now. The pool drops a keypoint that finds
+            # every engine busy and bound, as it drops one that finds them all copying.
+            ends = capturing & self.col_valid & (left == 1)
+            m.d.comb += [
+                self.bound.eq(capturing | (pending & ~got)),
+                self.bound_next.eq((capturing & ~ends)
+                                   | ((pending | ends) & ~got & ~self.bin_valid)),
+            ]
         # What busy and capturing become unless a start is taken in this cycle.
         m.d.comb += [
             self.busy_next.eq(self.busy & ~freeing),

@@ -78,8 +78,9 @@ class OrbTop(wiring.Component):
 
     Members
     -------
-    s_axis : In(axis_signature(8))
-        Video: ``tuser[0]`` = start of frame, ``tlast`` = end of line.
+    s_axis : In(axis_signature(8 * P))
+        Video, P = ``pixels_per_clock`` pixels a beat (lane 0, the leftmost, in bits 0..7):
+        ``tuser[0]`` = start of frame, ``tlast`` = end of line.
     m_axis : Out(axis_signature(records.BEAT_BITS))
         Keypoint records, then a footer with ``tlast`` (``orbacc.model.records``).
     threshold_high, threshold_low : In(8)
@@ -96,7 +97,7 @@ class OrbTop(wiring.Component):
         self._config = config
         self._timing = timing(config)
         super().__init__({
-            "s_axis":         In(axis_signature(PIXEL_BITS)),
+            "s_axis":         In(axis_signature(PIXEL_BITS * config.pixels_per_clock)),
             "m_axis":         Out(axis_signature(records.BEAT_BITS)),
             "threshold_high": In(8, init=config.threshold_high),
             "threshold_low":  In(8, init=config.threshold_low),
@@ -216,69 +217,114 @@ class OrbTop(wiring.Component):
             return sig
 
         # -- raw line buffer, Gaussian, blurred line buffer -------------------------------------
+        # With P lanes a beat is P columns: positions are lane 0's column, the line buffers are
+        # addressed by beat (x / P), and every 2-D stage has P lanes side by side.
+        lanes = cfg.pixels_per_clock
+        shift = lanes.bit_length() - 1
         m.submodules.raw_lines = raw = LineBuffer(cfg, rows=rows, transparent=False)
-        m.d.comb += [raw.en.eq(enable("raw_lines")), raw.x.eq(beat_x), raw.i.eq(beat_pixel)]
-        raw_col = raw.o[0]
+        m.d.comb += [raw.en.eq(enable("raw_lines")), raw.x.eq(beat_x >> shift),
+                     raw.i.eq(beat_pixel)]
+        raw_cols = [raw.o[p] for p in range(lanes)]
+        raw_col = raw_cols[0]
 
         m.submodules.gaussian = gauss = Gaussian(cfg)
         en_gauss = enable("gaussian")
         m.d.comb += gauss.en.eq(en_gauss)
-        for r in range(7):
-            m.d.comb += gauss.i[0][r].eq(raw_col[rows - 7 + r])
-        blurred = delay(gauss.o[0], t["blur_delay"], "blurred", en_gauss)
+        for p in range(lanes):
+            for r in range(7):
+                m.d.comb += gauss.i[p][r].eq(raw_cols[p][rows - 7 + r])
         blur_x = pos_x[LineBuffer.LATENCY + Gaussian.LATENCY + t["blur_delay"]]
         m.submodules.blur_lines = blur = LineBuffer(cfg, rows=rows, transparent=False)
-        m.d.comb += [blur.en.eq(enable("blur_lines")), blur.x.eq(blur_x), blur.i[0].eq(blurred)]
-        blur_col = blur.o[0]
+        m.d.comb += [blur.en.eq(enable("blur_lines")), blur.x.eq(blur_x >> shift)]
+        if lanes == 1:
+            blurred = delay(gauss.o[0], t["blur_delay"], "blurred", en_gauss)
+            m.d.comb += blur.i[0].eq(blurred)
+        else:
+            m.d.comb += blur.i.eq(delay(gauss.o.as_value(), t["blur_delay"], "blurred", en_gauss))
+        blur_cols = [blur.o[p] for p in range(lanes)]
+        blur_col = blur_cols[0]
 
         # -- FAST, score lines, NMS ---------------------------------------------------------------
-        fast_col = blur_col if cfg.blur_before_fast else raw_col
+        fast_cols = blur_cols if cfg.blur_before_fast else raw_cols
         fast_in = t["brief_in"] if cfg.blur_before_fast else LineBuffer.LATENCY
-        m.submodules.fast_window = fwin = Window(7, 7)
+        # A window of 6 + P columns holds the 7 x 7 neighbourhood of each lane's centre.
+        m.submodules.fast_window = fwin = Window(7, 6 + lanes, lanes=lanes)
         m.d.comb += fwin.en.eq(enable("fast_window"))
-        for r in range(7):
-            m.d.comb += fwin.i[0][r].eq(fast_col[rows - 7 + r])
-        m.submodules.fast = fast = Fast(cfg)
-        m.d.comb += [fast.en.eq(enable("fast")), fast.i_valid.eq(1), fast.centre.eq(fwin.o[3][3]),
-                     fast.t_low.eq(video.t_low), fast.t_high.eq(video.t_high)]
-        for i, (dx, dy) in enumerate(model_fast.RING):
-            m.d.comb += fast.ring[i].eq(fwin.o[3 + dy][3 + dx])
+        for p in range(lanes):
+            for r in range(7):
+                m.d.comb += fwin.i[p][r].eq(fast_cols[p][rows - 7 + r])
+        fasts = []
+        en_fast = enable("fast")
+        for p in range(lanes):
+            fast = Fast(cfg)
+            m.submodules["fast" if lanes == 1 else f"fast{p}"] = fast
+            m.d.comb += [fast.en.eq(en_fast), fast.i_valid.eq(1),
+                         fast.centre.eq(fwin.o[3][3 + p]),
+                         fast.t_low.eq(video.t_low), fast.t_high.eq(video.t_high)]
+            for i, (dx, dy) in enumerate(model_fast.RING):
+                m.d.comb += fast.ring[i].eq(fwin.o[3 + dy][3 + dx + p])
+            fasts.append(fast)
         assert fast_in + Window.LATENCY + Fast.LATENCY == t["fast_stage"]
 
         fo = t["fast_offset"]
         fx, fy = centre(t["fast_stage"], fo, fo, "fast_centre")
-        tested = Signal(name="tested")
-        m.d.comb += tested.eq((fx >= 3) & (fx <= w - 4) & (fy >= 3) & (fy <= h - 4))
         sbits = cfg.score_bits
         m.submodules.score_lines = slines = LineBuffer(cfg, rows=3, bits=sbits + 1,
                                                        transparent=False)
-        score_in = Signal(sbits + 1, name="score_in")
-        m.d.comb += score_in.eq(Mux(tested & fast.corner, Cat(fast.score, fast.strong), 0))
         en_nms = enable("nms")
-        m.d.comb += [slines.en.eq(en_nms), slines.x.eq(pos_x[t["fast_stage"]]), slines.i[0].eq(score_in)]
-        m.submodules.score_window = swin = Window(3, 3, bits=sbits + 1)
+        m.d.comb += [slines.en.eq(en_nms), slines.x.eq(pos_x[t["fast_stage"]] >> shift)]
+        for p, fast in enumerate(fasts):
+            sfx = "" if lanes == 1 else str(p)
+            tested = Signal(name=f"tested{sfx}")
+            m.d.comb += tested.eq((fx + p >= 3) & (fx + p <= w - 4) & (fy >= 3) & (fy <= h - 4))
+            score_in = Signal(sbits + 1, name=f"score_in{sfx}")
+            m.d.comb += [score_in.eq(Mux(tested & fast.corner, Cat(fast.score, fast.strong), 0)),
+                         slines.i[p].eq(score_in)]
+        m.submodules.score_window = swin = Window(3, 2 + lanes, bits=sbits + 1, lanes=lanes)
         m.d.comb += swin.en.eq(en_nms)
-        for r in range(3):
-            m.d.comb += swin.i[0][r].eq(slines.o[0][r])
-        m.submodules.nms = nms = Nms(cfg)
-        m.d.comb += [nms.en.eq(en_nms), nms.i_valid.eq(1)]
-        for r in range(3):
-            for col in range(3):
-                m.d.comb += nms.scores[3 * r + col].eq(swin.o[r][col][:sbits])
-        nms_score = delay(swin.o[1][1][:sbits], Nms.LATENCY, "nms_score", en_nms)
-        nms_strong = delay(swin.o[1][1][sbits], Nms.LATENCY, "nms_strong", en_nms)
+        for p in range(lanes):
+            for r in range(3):
+                m.d.comb += swin.i[p][r].eq(slines.o[p][r])
+        keeps, nms_scores, nms_strongs = [], [], []
+        for p in range(lanes):
+            sfx = "" if lanes == 1 else str(p)
+            nms = Nms(cfg)
+            m.submodules[f"nms{sfx}"] = nms
+            m.d.comb += [nms.en.eq(en_nms), nms.i_valid.eq(1)]
+            for r in range(3):
+                for col in range(3):
+                    m.d.comb += nms.scores[3 * r + col].eq(swin.o[r][col + p][:sbits])
+            keeps.append(nms.keep)
+            nms_scores.append(delay(swin.o[1][1 + p][:sbits], Nms.LATENCY, f"nms_score{sfx}", en_nms))
+            nms_strongs.append(delay(swin.o[1][1 + p][sbits], Nms.LATENCY, f"nms_strong{sfx}",
+                                     en_nms))
 
         # The candidate's centre and that of the beat behind it (the cell filter looks its cell
         # flag up a beat ahead).
         co = t["candidate_offset"]
         (kx, ky), (px1, py1) = centres(t["candidate_stage"], co, co, ["candidate", "precandidate"])
         b = cfg.border
-        inside = Signal(name="inside_border")
-        m.d.comb += inside.eq((kx >= b) & (kx < w - b) & (ky >= b) & (ky < h - b))
-        m.d.comb += [cells.en.eq(en), cells.c_valid.eq(nms.keep & inside),
-                     cells.c_x.eq(kx), cells.c_y.eq(ky), cells.c_row.eq(ky),
+        if lanes == 1:
+            inside = Signal(name="inside_border")
+            m.d.comb += inside.eq((kx >= b) & (kx < w - b) & (ky >= b) & (ky < h - b))
+            m.d.comb += [cells.c_valid.eq(keeps[0] & inside), cells.c_x.eq(kx),
+                         cells.c_score.eq(nms_scores[0]), cells.c_strong.eq(nms_strongs[0])]
+        else:
+            # NMS keeps no two neighbours, so at two lanes a beat holds one candidate at most.
+            assert lanes == 2
+            kept = []
+            for p in range(lanes):
+                inside = Signal(name=f"inside_border{p}")
+                m.d.comb += inside.eq((kx + p >= b) & (kx + p < w - b) & (ky >= b) & (ky < h - b))
+                kept.append(keeps[p] & inside)
+            m.d.comb += [cells.c_valid.eq(kept[0] | kept[1]),
+                         cells.c_x.eq(kx + kept[1]),
+                         cells.c_score.eq(Mux(kept[1], nms_scores[1], nms_scores[0])),
+                         cells.c_strong.eq(Mux(kept[1], nms_strongs[1], nms_strongs[0]))]
+        # The cell flag is read a beat ahead for the beat's lane 0: cells are a multiple of P
+        # columns wide, so every lane of a beat is in the same cell.
+        m.d.comb += [cells.en.eq(en), cells.c_y.eq(ky), cells.c_row.eq(ky),
                      cells.p_x.eq(px1), cells.p_y.eq(py1),
-                     cells.c_score.eq(nms_score), cells.c_strong.eq(nms_strong),
                      cells.frame_done.eq(frame_done)]
         m.d.comb += [self.status.peak_keypoint_queue.eq(cells.peak_queue),
                      self.status.peak_band_records.eq(cells.peak_band),
@@ -297,6 +343,14 @@ class OrbTop(wiring.Component):
         (sx, sy), (px, py), (qx, qy) = centres(S, -START_OFFSET, desc_rows,
                                                ["start_centre", "prestart_centre",
                                                 "preprestart_centre"])
+        def in_beat(cx, hx):
+            """The keypoint of column ``hx`` starts with the beat whose lane 0 starts centre
+            ``cx``: ``hx`` is one of the beat's P centres."""
+            if lanes == 1:
+                return cx == hx
+            d = hx - cx
+            return (d >= 0) & (d < lanes)
+
         # match: the head is the keypoint of the start stage's beat. A register, loaded with
         # what it will be in the next cycle (below, once the pop is known), so that the start
         # that every engine, the records and the queues take compares nothing: the comparison
@@ -306,7 +360,8 @@ class OrbTop(wiring.Component):
         # (block RAMs have two), half the table memories of a table per engine.
         engines = []
         for i in range(cfg.engines):
-            m.submodules[f"engine{i}"] = eng = BriefEngine(cfg, own_table=False)
+            m.submodules[f"engine{i}"] = eng = BriefEngine(cfg, own_table=False,
+                                                           late_bin=lanes > 1)
             engines.append(eng)
         for j in range(0, cfg.engines, 2):
             pair = engines[j:j + 2]
@@ -323,7 +378,10 @@ class OrbTop(wiring.Component):
         # only with a beat of the output queue reserved for its record: the stall below holds
         # the pipeline otherwise, so a start needs no test of its own.
         copying = Signal(name="engines_copying")
-        m.d.comb += copying.eq(Cat(eng.capturing for eng in engines).all())
+        # With lanes an engine also waits for its bin after its capture, which the stream must
+        # move on for too (``bound``).
+        m.d.comb += copying.eq(Cat(eng.capturing if lanes == 1 else eng.bound
+                                   for eng in engines).all())
         start = Signal(name="start")
         drop = Signal(name="drop")
         m.d.comb += [start.eq(en & match & free.any()),
@@ -353,8 +411,8 @@ class OrbTop(wiring.Component):
         # above), so the word written now need not be compared.
         match_hold = Signal(name="start_match_hold")
         match_pop = Signal(name="start_match_pop")
-        m.d.comb += [match_hold.eq(cells.k_rdy & (nsx == head_x) & (nsy == head_y)),
-                     match_pop.eq(cells.n_rdy & (nsx == cells.n_x) & (nsy == cells.n_y))]
+        m.d.comb += [match_hold.eq(cells.k_rdy & in_beat(nsx, head_x) & (nsy == head_y)),
+                     match_pop.eq(cells.n_rdy & in_beat(nsx, cells.n_x) & (nsy == cells.n_y))]
         m.d.sync += match.eq(Mux(pop, match_pop, match_hold))
 
         def engines_next(taken):
@@ -371,37 +429,80 @@ class OrbTop(wiring.Component):
             busy_n, copying_n, copying_nn = engines_next(taken)
             case = Signal(name=f"stall_next_{name}")
             m.d.comb += case.eq(Mux(en_next,
-                                    rdy & (npx == hx) & (npy == hy)
+                                    rdy & in_beat(npx, hx) & (npy == hy)
                                     & Mux(busy_n, ~copying_nn, ~room),
-                                    rdy & (nsx == hx) & (nsy == hy)
+                                    rdy & in_beat(nsx, hx) & (nsy == hy)
                                     & Mux(busy_n, ~copying_n, ~room))
+                                | (video.ending_next & ~room))
+            return case
+
+        def stall_case_next(name, rdy, hx, hy, taken, room):
+            """The pipeline's condition in the next cycle (with lanes): the head then (the one
+            behind it after a pop now) at the start stage then, every engine busy then."""
+            tk = first if taken else [0] * cfg.engines
+            busy_n = Cat(eng.busy_next | t for eng, t in zip(engines, tk)).all()
+            copying_n = Cat(t | eng.bound_next for eng, t in zip(engines, tk)).all()
+            case = Signal(name=f"stall_{name}")
+            m.d.comb += case.eq((rdy & in_beat(nsx, hx) & (nsy == hy)
+                                 & Mux(busy_n, ~copying_n, ~room))
                                 | (video.ending_next & ~room))
             return case
 
         # No pop: a frame end now reserves a beat; a pop comes with ``en``, never with it.
         room_hold = Mux(frame_done, out.room_next_event, out.room_next)
-        hold = stall_case("hold", cells.k_rdy, head_x, head_y, False, room_hold)
-        started = stall_case("start", cells.n_rdy, cells.n_x, cells.n_y, True,
-                             out.room_next_event)
-        dropped = stall_case("drop", cells.n_rdy, cells.n_x, cells.n_y, False, out.room_next)
-        stall_next = Signal(name="stall_next")
-        stall = Signal(name="stall")
-        m.d.comb += [stall_next.eq(Mux(pop, Mux(start, started, dropped), hold)),
-                     engine_stall.eq(stall)]
-        m.d.sync += stall.eq(stall_next)
+        if lanes == 1:
+            hold = stall_case("hold", cells.k_rdy, head_x, head_y, False, room_hold)
+            started = stall_case("start", cells.n_rdy, cells.n_x, cells.n_y, True,
+                                 out.room_next_event)
+            dropped = stall_case("drop", cells.n_rdy, cells.n_x, cells.n_y, False,
+                                 out.room_next)
+            stall_next = Signal(name="stall_next")
+            stall = Signal(name="stall")
+            m.d.comb += [stall_next.eq(Mux(pop, Mux(start, started, dropped), hold)),
+                         engine_stall.eq(stall)]
+            m.d.sync += stall.eq(stall_next)
+        else:
+            # With lanes two keypoints can start in consecutive beats (x and x + 3 at two
+            # lanes), so the condition of the cycle after next would depend on a pop in the
+            # next cycle too: the stall is the next cycle's condition instead, from this
+            # cycle's registers and decisions (a longer path, as before the registered stall;
+            # still none from m_axis.tready).
+            hold = stall_case_next("hold", cells.k_rdy, head_x, head_y, False, room_hold)
+            started = stall_case_next("start", cells.n_rdy, cells.n_x, cells.n_y, True,
+                                      out.room_next_event)
+            dropped = stall_case_next("drop", cells.n_rdy, cells.n_x, cells.n_y, False,
+                                      out.room_next)
+            m.d.comb += engine_stall.eq(Mux(pop, Mux(start, started, dropped), hold))
 
         # -- orientation: tagged when the moments' disc is centred on the started keypoint -------
         en_orient = enable("orientation")
-        tag = delay(start, t["moments_delay"], "moments_tag", en_orient)
         m.submodules.moments = mom = Moments(cfg)
-        m.d.comb += [mom.en.eq(en_orient), mom.i_valid.eq(tag & en_orient)]
+        m.submodules.cordic = cordic = Cordic(cfg)
+        m.d.comb += [mom.en.eq(en_orient), cordic.en.eq(en_orient)]
         # The disc is read from the oldest rows of the raw lines: its centre is 21 + start_rows
         # rows above the beat, as the patch's.
-        for r in range(2 * model_moments.RADIUS + 1):
-            m.d.comb += mom.column[r].eq(raw_col[r])
-        m.submodules.cordic = cordic = Cordic(cfg)
-        m.d.comb += [cordic.en.eq(en_orient), cordic.i_valid.eq(mom.o_valid),
-                     cordic.m10.eq(mom.m10), cordic.m01.eq(mom.m01)]
+        if lanes == 1:
+            tag = delay(start, t["moments_delay"], "moments_tag", en_orient)
+            m.d.comb += mom.i_valid.eq(tag & en_orient)
+            for r in range(2 * model_moments.RADIUS + 1):
+                m.d.comb += mom.column[r].eq(raw_col[r])
+            m.d.comb += [cordic.i_valid.eq(mom.o_valid),
+                         cordic.m10.eq(mom.m10), cordic.m01.eq(mom.m01)]
+        else:
+            # The tag goes in on the keypoint's lane (x mod P) with the beat that completes its
+            # disc, a count of en-cycles after the start that depends on that lane; no two
+            # tags meet (they would be neighbours, which NMS does not keep).
+            for r, d in enumerate(t["moments_delays"]):
+                tag = delay(start & (head_x[:shift] == r), d, f"moments_tag{r}", en_orient)
+                m.d.comb += mom.i_valid[r].eq(tag & en_orient)
+                for v in range(2 * model_moments.RADIUS + 1):
+                    m.d.comb += mom.column[r][v].eq(raw_cols[r][v])
+            m10, m01 = mom.m10[0], mom.m01[0]
+            for r in range(1, lanes):
+                m10 = Mux(mom.o_valid[r], mom.m10[r], m10)
+                m01 = Mux(mom.o_valid[r], mom.m01[r], m01)
+            m.d.comb += [cordic.i_valid.eq(mom.o_valid.any()), cordic.m10.eq(m10),
+                         cordic.m01.eq(m01)]
         bin_valid = delay(cordic.o_valid, t["bin_delay"], "bin_valid", en_orient)
         bin_value = delay(cordic.bin, t["bin_delay"], "bin", en_orient)
 
@@ -413,13 +514,33 @@ class OrbTop(wiring.Component):
             with m.If(free[i]):
                 m.d.comb += taker.eq(i)
         taken = Const(0, 1)
-        patch = Cat(blur_col[r] for r in range(_SIDE))        # the oldest 37 blurred rows
+        if lanes == 1:
+            patch = Cat(blur_col[r] for r in range(_SIDE))        # the oldest 37 blurred rows
+        else:
+            # The bins come in start order, one per en-cycle at most: each goes to the engine
+            # that took its keypoint, whose number waits here from the start.
+            # (At most one keypoint per engine waits for its bin; SyncFIFOBuffered keeps a
+            # word less in its inner queue than its depth, so twice as deep as ``described``.)
+            m.submodules.bin_takers = bin_takers = SyncFIFOBuffered(width=len(taker),
+                                                                    depth=2 * cfg.engines)
+            bin_pulse = Signal(name="bin_pulse")
+            m.d.comb += [bin_pulse.eq(bin_valid & en_orient),
+                         bin_takers.w_en.eq(start), bin_takers.w_data.eq(taker),
+                         bin_takers.r_en.eq(bin_pulse)]
+            start_lane = Signal(shift, name="start_lane")
+            m.d.comb += start_lane.eq(head_x - sx)
         for i, eng in enumerate(engines):
             # Priority to the lowest free engine.
             en_eng = enable(f"engine{i}")
-            m.d.comb += [eng.column.eq(patch), eng.col_valid.eq(en_eng),
-                         eng.start.eq(match & free[i] & ~taken),
-                         eng.bin.eq(bin_value), eng.bin_valid.eq(bin_valid & en_eng)]
+            m.d.comb += [eng.col_valid.eq(en_eng), eng.start.eq(match & free[i] & ~taken),
+                         eng.bin.eq(bin_value)]
+            if lanes == 1:
+                m.d.comb += [eng.column.eq(patch), eng.bin_valid.eq(bin_valid & en_eng)]
+            else:
+                for j in range(lanes):
+                    m.d.comb += eng.column[j].eq(Cat(blur_cols[j][r] for r in range(_SIDE)))
+                m.d.comb += [eng.lane.eq(start_lane),
+                             eng.bin_valid.eq(bin_pulse & (bin_takers.r_data == i))]
             taken = taken | free[i]
 
         # Position, score and strong flag wait in start order for the engine's result; results

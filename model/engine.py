@@ -7,6 +7,13 @@ then evaluates the 256 point pairs on its own. A keypoint *starts* in the beat o
 first column; the stream beats of one frame are its pixels in raster order, so keypoint k of
 row y at column x starts at beat index ``s = y * width + x`` (up to a constant).
 
+**Lanes.** With P pixels per clock a start beat holds P columns, a capture lasts
+``orbacc.model.timing.engine_beats`` beats, and the engine waits for its bin after the capture
+(``late_bin``), which the stream must move on for too: a keypoint is dropped when each of the
+``engines`` keypoints started last is still within its capture or its wait, i.e. its start
+beat lies at most ``max(engine_beats - 1, bin_at)`` beats after theirs (``timing()['bin_at']``,
+by ``x mod P``).
+
 **Rule.** The survivors of the cell rule (``orbacc.model.cells.band_buffer``; the core starts
 a description only after the keypoint's band is decided) are taken in raster order. A
 keypoint finds every engine busy and all of them still copying patches exactly when the
@@ -30,6 +37,7 @@ import collections
 
 import numpy as np
 
+from . import timing as _timing
 from .timing import ENGINE_COLUMNS
 
 __all__ = ["started"]
@@ -53,15 +61,24 @@ def started(y, x, config):
     y, x = np.asarray(y, np.int64), np.asarray(x, np.int64)
     keep = np.ones(len(y), bool)
     e = config.engines
-    span = ENGINE_COLUMNS - 1
-    beat = y * config.width + x
-    # Only a run of more than `engines` keypoints less than 37 beats apart can drop one.
-    if len(beat) <= e or not np.any(beat[e:] - beat[:-e] <= span):
+    lanes = config.pixels_per_clock
+    if lanes == 1:
+        span = np.full(len(y), ENGINE_COLUMNS - 1)
+        beat = y * config.width + x
+    else:
+        # In beats of P columns; an engine is bound to the stream until its bin has come.
+        first = y * config.width + x - _timing.START_OFFSET
+        beat, lane = first // lanes, first % lanes
+        bin_at = np.array(_timing.timing(config)["bin_at"])[x % lanes]
+        beats = np.array([_timing.engine_beats(lanes, n) for n in range(lanes)])[lane]
+        span = np.maximum(beats - 1, bin_at)
+    # Only a run of more than `engines` keypoints close together can drop one.
+    if len(beat) <= e or not np.any(beat[e:] - beat[:-e] <= span.max()):
         return keep
-    recent = collections.deque(maxlen=e)             # beats of the last `engines` started
-    for k, s in enumerate(beat.tolist()):
-        if len(recent) == e and s - recent[0] <= span:
+    recent = collections.deque(maxlen=e)             # (beat, span) of the last `engines` started
+    for k, (s, d) in enumerate(zip(beat.tolist(), span.tolist())):
+        if len(recent) == e and all(s - r <= q for r, q in recent):
             keep[k] = False
         else:
-            recent.append(s)
+            recent.append((s, d))
     return keep

@@ -179,15 +179,45 @@ def moments_centre_beats(lanes):
 
 def _stages(config):
     """(start_stage, candidate_stage, candidate_offset) of :func:`timing`, without the delay."""
-    l_cordic = cordic(config)
-    lag = DESCRIPTION_OFFSET - _moments.RADIUS
-    blur_delay = max(0, MOMENTS + l_cordic + 1 - (lag + LINE_BUFFER + GAUSSIAN))
-    brief_in = LINE_BUFFER + GAUSSIAN + blur_delay + LINE_BUFFER
+    brief_in = LINE_BUFFER + GAUSSIAN + _blur_delay(config) + LINE_BUFFER
     if config.blur_before_fast:
         fast_stage, fast_offset = brief_in + WINDOW + FAST, 6
     else:
         fast_stage, fast_offset = LINE_BUFFER + WINDOW + FAST, 3
     return brief_in, fast_stage + LINE_BUFFER + WINDOW + NMS, fast_offset + 1
+
+
+def _blur_delay(config):
+    """Beats the blurred stream waits before its line buffer: at one lane, until a keypoint's
+    bin reaches the engines with its patch's next-to-last column (:func:`timing`); with lanes
+    none (the bin comes after the capture: ``late_bin``)."""
+    if config.pixels_per_clock > 1:
+        return 0
+    lag = DESCRIPTION_OFFSET - _moments.RADIUS
+    return max(0, MOMENTS + cordic(config) + 1 - (lag + LINE_BUFFER + GAUSSIAN))
+
+
+def moments_delays(config):
+    """En-cycles from a keypoint's start to its moments' tag, by the keypoint's ``x mod P``.
+
+    The start is the beat holding column ``x - 15`` at ``start_stage``; the tag goes in at the
+    moments' input (stage :data:`LINE_BUFFER`) with the beat that completes the disc of centre
+    ``x``, :func:`moments_centre_beats` beats after the beat of ``x``, on lane ``x mod P``. The
+    count depends on ``x mod P`` only. A tuple of P counts; a configuration for which one is
+    negative (the tag would come before the start, at 4 and 8 lanes) raises ``ConfigError``.
+    """
+    lanes = config.pixels_per_clock
+    start = _stages(config)[0]
+    k = moments_centre_beats(lanes)
+    out = []
+    for r in range(lanes):
+        x = r + 16 * lanes                           # any x with x mod P = r, x >= 15
+        out.append(x // lanes + k + LINE_BUFFER - ((x - START_OFFSET) // lanes + start))
+    if min(out) < 0:
+        from .config import ConfigError
+        raise ConfigError(f"pixels_per_clock must be 1 or 2, not {lanes} (the moments of a "
+                          f"keypoint would be tagged before its start)")
+    return tuple(out)
 
 
 def describe_delay(config):
@@ -204,10 +234,11 @@ def describe_delay(config):
     banks of whole records.
     """
     start_stage, candidate_stage, co = _stages(config)
-    w = config.width
+    w, lanes = config.width, config.pixels_per_clock
     d = 0
-    while ((DESCRIPTION_OFFSET + d - config.band_rows - co) * w
-           + config.border - START_OFFSET + start_stage - candidate_stage) < DECISION_MARGIN:
+    # In beats: a row is w / P of them, and a column c lies in beat c // P.
+    while (((DESCRIPTION_OFFSET + d - config.band_rows - co) * w
+            + config.border - START_OFFSET) // lanes + start_stage - candidate_stage) < DECISION_MARGIN:
         d += 1
     return d
 
@@ -223,6 +254,8 @@ def cordic(config):
     latencies up to ``START_OFFSET + DESCRIPTION_OFFSET - MOMENTS - 1``.
     """
     n = config.cordic_stages
+    if config.pixels_per_clock > 1:
+        return 2 * n + 3                 # with lanes the bin comes after the capture anyway
     room = START_OFFSET + DESCRIPTION_OFFSET - MOMENTS - 1
     return 2 * n + 3 if 2 * n + 3 <= room else n + 2
 
@@ -254,14 +287,23 @@ def timing(config):
     # (stage brief_in) with the beat 5 columns after the tag's (the last column, 18 right,
     # comes a beat later).
     lag = DESCRIPTION_OFFSET - _moments.RADIUS
-    blur_delay = max(0, MOMENTS + l_cordic + 1 - (lag + LINE_BUFFER + GAUSSIAN))
+    lanes = config.pixels_per_clock
+    blur_delay = _blur_delay(config)
     brief_in = LINE_BUFFER + GAUSSIAN + blur_delay + LINE_BUFFER
-    bin_delay = (lag + brief_in - 1 - LINE_BUFFER) - (MOMENTS + l_cordic)
-    assert bin_delay >= 0
-    # The start (patch column x - 18, beat x - 15 at brief_in) precedes the moments tag (beat
-    # x + 15 at stage LINE_BUFFER) by 30 + LINE_BUFFER - brief_in en-cycles.
-    moments_delay = _moments.RADIUS + START_OFFSET + LINE_BUFFER - brief_in
-    assert moments_delay >= 0
+    if lanes == 1:
+        bin_delay = (lag + brief_in - 1 - LINE_BUFFER) - (MOMENTS + l_cordic)
+        assert bin_delay >= 0
+        # The start (patch column x - 18, beat x - 15 at brief_in) precedes the moments tag
+        # (beat x + 15 at stage LINE_BUFFER) by 30 + LINE_BUFFER - brief_in en-cycles.
+        moments_delay = _moments.RADIUS + START_OFFSET + LINE_BUFFER - brief_in
+        assert moments_delay >= 0
+        delays = (moments_delay,)
+    else:
+        # With lanes the tag's delay depends on the keypoint's x mod P, and the bin comes after
+        # the capture, straight from the CORDIC (late_bin).
+        bin_delay = 0
+        delays = moments_delays(config)
+        moments_delay = None
     if config.blur_before_fast:
         fast_stage = brief_in + WINDOW + FAST
         fast_offset = 6
@@ -274,12 +316,22 @@ def timing(config):
     # keypoint at (w - 1 - border, h - 1 - border): rows beyond the frame when the start waits.
     w, h, b = config.width, config.height, config.border
     last = (h - 1 - b + DESCRIPTION_OFFSET + rows) * w + (w - 1 - b) - START_OFFSET + ENGINE_COLUMNS - 1
-    beyond = max(0, last - (w * h - 1))
+    beyond = max(0, last // lanes - (w * h // lanes - 1))       # in beats of P columns
+    if lanes > 1:
+        # The last keypoint's bin comes after its capture, through the en-driven moments and
+        # CORDIC: the flush goes on until it has.
+        bins = [d + moments_latency(lanes) + l_cordic for d in delays]
+        beyond += max(0, max(bins) - min(engine_beats(lanes, n) - 1 for n in range(lanes)))
     return {
         "fast_stage": fast_stage, "fast_offset": fast_offset,
         "candidate_stage": candidate_stage, "candidate_offset": fast_offset + 1,
         "blur_delay": blur_delay, "bin_delay": bin_delay,
         "brief_in": brief_in, "start_stage": brief_in, "moments_delay": moments_delay,
+        "moments_delays": delays,
+        # En-cycles from a start to its bin at the engines, by x mod P (with lanes only: at
+        # one lane the bin comes during the capture).
+        "bin_at": None if lanes == 1 else tuple(
+            d + moments_latency(lanes) + l_cordic for d in delays),
         "start_rows": rows, "line_rows": ENGINE_COLUMNS + rows,
         "flush": beyond + max(brief_in, candidate_stage) + 2,
     }

@@ -96,7 +96,7 @@ def run_stream(config, beats, footers, valid=lambda cycle: True, ready=lambda cy
 
 def run_frames(config, frames, ready=lambda cycle: True):
     """Stream frames back to back through the core; return the output beats of each frame."""
-    beats = [b for img in frames for b in video.beats_of(img)]
+    beats = [b for img in frames for b in video.beats_of(img, config.pixels_per_clock)]
     return run_stream(config, beats, len(frames), ready=ready)
 
 
@@ -118,7 +118,12 @@ def check(config, names, **kwargs):
     # Bands of 32 rows: every start waits 15 rows for its band's decision, the last ones in
     # the flush; two engines, so that some keypoints are dropped.
     ({"cell_size": 32, "engines": 2}, ["camera", "noise"]),
-], ids=["default", "bins32-sad", "blur-arc12", "cells0-q10", "overflow", "cells32-late-starts"])
+    # Two pixels per clock: the records of one pixel per clock; and with two engines, whose
+    # waits for the bins drop keypoints (orbacc.model.engine's rule at two lanes).
+    ({"pixels_per_clock": 2}, ["camera", "astronaut", "noise"]),
+    ({"pixels_per_clock": 2, "engines": 2, "cell_size": 32}, ["camera", "noise"]),
+], ids=["default", "bins32-sad", "blur-arc12", "cells0-q10", "overflow", "cells32-late-starts",
+        "lanes2", "lanes2-engines2"])
 def test_top_bit_exact(changes, names):
     check(OrbConfig(**{**BASE, **changes}), names)
 
