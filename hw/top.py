@@ -443,9 +443,10 @@ class OrbTop(wiring.Component):
             busy_n = Cat(eng.busy_next | t for eng, t in zip(engines, tk)).all()
             copying_n = Cat(t | eng.bound_next for eng, t in zip(engines, tk)).all()
             case = Signal(name=f"stall_{name}")
+            # (The frame end waiting now, not the next cycle's: that one depends on the stall.)
             m.d.comb += case.eq((rdy & in_beat(nsx, hx) & (nsy == hy)
                                  & Mux(busy_n, ~copying_n, ~room))
-                                | (video.ending_next & ~room))
+                                | (video.ending & ~room))
             return case
 
         # No pop: a frame end now reserves a beat; a pop comes with ``en``, never with it.

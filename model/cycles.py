@@ -302,7 +302,7 @@ def _keypoints(image, config):
 def frame_period(config):
     """Cycles between the starts of back-to-back frames with no stall: ``width * height``
     pixels, the ``flush`` steps and the cycle of ``frame_done``."""
-    return config.width * config.height + pipeline_timing(config)["flush"] + 1
+    return config.width * config.height // config.pixels_per_clock + pipeline_timing(config)["flush"] + 1
 
 
 def footer_latency(config):
@@ -312,7 +312,7 @@ def footer_latency(config):
     side = 1 << (max(64, 2 * config.border + 2) - 1).bit_length()
     small = config.replace(width=side, height=side, cell_size=min(config.cell_size, side))
     flat = np.zeros((side, side), np.uint8)
-    timeline = simulate(video.beats_of(flat), small)
+    timeline = simulate(video.beats_of(flat, config.pixels_per_clock), small)
     extra = pipeline_timing(config)["flush"] - pipeline_timing(small)["flush"]
     return timeline.outputs[-1][0] - timeline.inputs[-1] + extra
 
@@ -365,6 +365,14 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
     n_engines = config.engines
     depth = config.output_queue_depth
     last_row = h - config.border                      # first row that holds no candidate
+    # With P lanes a beat is P columns: positions are lane 0's column (x - x mod P), a capture
+    # lasts engine_beats(P, lane) beats, and the engine then waits for its bin, bin_at
+    # en-cycles after the start (by x mod P); at one lane the bin comes during the capture.
+    lanes = config.pixels_per_clock
+    bin_at = t["bin_at"]
+
+    def lane0(column):
+        return column - column % lanes
 
     frames = [f for f in video.frames(beats, config) if f.complete]
     # Per frame: the beat at the candidate stage that queues each kept candidate, with the
@@ -373,8 +381,9 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
     for f in frames:
         ky, kx, survive, _, peak = _keypoints(f.image, config)
         band_peak = max(band_peak, peak)
-        queued.append({(int(xx) + co, int(yy) + co): ((int(xx) - timing.START_OFFSET, int(yy) + desc),
-                                                       int(yy) | (rows - 1), bool(s))
+        queued.append({(lane0(int(xx) + co), int(yy) + co):
+                       ((lane0(int(xx) - timing.START_OFFSET), int(yy) + desc),
+                        int(yy) | (rows - 1), bool(s), int(xx))
                        for yy, xx, s in zip(ky, kx, survive)})
     frame_index = 0                                  # frame being received by the core
 
@@ -385,8 +394,13 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
     queue, head_q = _BlockQueue(config.keypoint_queue_depth - 4), _HeadQueue()
     decision = None                                  # (start, frame, band_last, survive)
     queue_peak = 0
-    # Engines: columns still to copy (0: not copying), cycle from which free, and results.
+    # Engines: beats still to copy (0: not copying), en-cycles until the bin (with lanes; 0:
+    # none awaited), the cycle of the last beat and the lane, cycle from which free, results.
     left = [0] * n_engines
+    bin_left = [0] * n_engines
+    last_beat = [0] * n_engines
+    bin_cycle = [None] * n_engines
+    engine_lane = [0] * n_engines
     free_at = [0] * n_engines
     results = collections.deque()                    # cycles of the records to come, in order
     out = _Fifo(depth)
@@ -407,8 +421,12 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
         hd = head_q.reg
         return hd is not None and hd[0] == (sx, sy) and hd[1] == sf
 
+    def bound(k):
+        """The engine needs the stream to move on: it copies, or waits for its bin."""
+        return left[k] > 0 or bin_left[k] > 0
+
     def free_engines(now):
-        return [k for k in range(n_engines) if left[k] == 0 and now >= free_at[k]]
+        return [k for k in range(n_engines) if not bound(k) and now >= free_at[k]]
 
     footers = 0
     while footers < n_footers:
@@ -418,7 +436,7 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
         match = head_at_start()
         # The engines matter only to a keypoint at the start stage.
         free = free_engines(cycle) if match else []
-        copying = match and all(left)
+        copying = match and all(bound(k) for k in range(n_engines))
         start = en and match and bool(free)
         drop = en and match and not free and copying
         w_valid = bool(results) and results[0] == cycle
@@ -429,7 +447,7 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
         if en and 0 <= cf < len(queued):
             push = queued[cf].get((cx, cy))
             if push is not None:
-                push = (push[0], cf, push[1], push[2])
+                push = (push[0], cf, push[1], push[2], push[3])
         c_row = cy - co
         decided = decision is not None and (c_row > decision[2] or c_row >= last_row)
         leave = decided and (not decision[3] or head_q.w_rdy)
@@ -446,13 +464,26 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
         # Engines: the columns of this cycle, then the start (its first column).
         if en:
             for k in range(n_engines):
+                if not bound(k):
+                    continue
                 if left[k]:
                     left[k] -= 1
                     if left[k] == 0:
-                        free_at[k] = cycle + timing.ENGINE_FREE
-                        results.append(cycle + timing.ENGINE_RESULT)
+                        last_beat[k] = cycle
+                if bin_left[k]:
+                    bin_left[k] -= 1
+                    if bin_left[k] == 0:                # the bin's pulse, in this cycle
+                        bin_cycle[k] = cycle
+                if not bound(k):
+                    since = timing.engine_ready(last_beat[k], bin_cycle[k])
+                    free_at[k] = since + timing.engine_free(lanes, engine_lane[k])
+                    results.append(since + timing.engine_result(lanes, engine_lane[k]))
         if start:
-            left[free[0]] = timing.ENGINE_COLUMNS - 1
+            k, column = free[0], head_q.reg[4] - timing.START_OFFSET
+            engine_lane[k] = column % lanes
+            left[k] = timing.engine_beats(lanes, engine_lane[k]) - 1
+            if lanes > 1:
+                bin_left[k] = bin_at[head_q.reg[4] % lanes]
         if w_valid:
             results.popleft()
         if en:
@@ -476,7 +507,8 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
 
         # -- stall: the pipeline's condition in the next cycle, on its next state ---------------
         nxt = free_engines(cycle + 1)
-        engine_stall = head_at_start() and ((not nxt and not all(left)) or (bool(nxt) and not room))
+        engine_stall = head_at_start() and ((not nxt and not all(bound(k) for k in range(n_engines)))
+                                            or (bool(nxt) and not room))
         stall = engine_stall or (state == "Done" and not room)
 
         # -- the input, combinational -----------------------------------------------------------------
@@ -515,28 +547,28 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
             # A start-of-frame beat with tlast ends a one-pixel line (width >= 64): pad.
             if held:
                 if not stall:
-                    held, state, x, y = False, "Pad" if held_tlast else "Frame", 1, 0
+                    held, state, x, y = False, "Pad" if held_tlast else "Frame", lanes, 0
             elif accept and tuser:
-                state, x, y = "Pad" if tlast else "Frame", 1, 0
+                state, x, y = "Pad" if tlast else "Frame", lanes, 0
         elif state == "Frame" and accept:
             if tuser:
                 held, held_tlast, state = True, bool(tlast), "Pad"
             else:
-                last_x = x == w - 1
+                last_x = x == w - lanes
                 if last_x and y == h - 1:
                     state, x, y, count = "Flush", 0, h, 0
                 elif bool(tlast) != last_x:
                     state = "Pad"
-                    x, y = (0, y + 1) if last_x else (x + 1, y)
+                    x, y = (0, y + 1) if last_x else (x + lanes, y)
                 else:
-                    x, y = (0, y + 1) if last_x else (x + 1, y)
+                    x, y = (0, y + 1) if last_x else (x + lanes, y)
         elif state == "Pad" and not stall:
-            if x == w - 1 and y == h - 1:
+            if x == w - lanes and y == h - 1:
                 state, x, y, count = "Flush", 0, h, 0
             else:
-                x, y = (0, y + 1) if x == w - 1 else (x + 1, y)
+                x, y = (0, y + 1) if x == w - lanes else (x + lanes, y)
         elif state == "Flush" and not stall:
-            x, y = (0, y + 1) if x == w - 1 else (x + 1, y)
+            x, y = (0, y + 1) if x == w - lanes else (x + lanes, y)
             count += 1
             if count == flush:
                 state = "Done"

@@ -29,7 +29,8 @@ def _require(sim):
 
 
 def _stream(config, names, seed=0):
-    return [b for k, n in enumerate(names) for b in video.beats_of(make_frame(n, config, seed + k))]
+    return [b for k, n in enumerate(names)
+            for b in video.beats_of(make_frame(n, config, seed + k), config.pixels_per_clock)]
 
 
 def _compare(sim, config_name, beats, valid, ready):
@@ -52,6 +53,8 @@ VERILATOR_CASES = {
     # than the engines describe them: the output queue's reservations hold the input.
     "both-reserve-stall": ("defaults", ["lattice", "noise"], 0.7, 0.04),
     "rows": ("cells0", ["noise", "astronaut"], 0.9, 0.05),
+    # Two pixels per clock: the densest frame, both gaps, the output's reservations.
+    "lanes2": ("lanes2", ["lattice", "noise"], 0.7, 0.04),
 }
 
 
@@ -95,12 +98,13 @@ def test_verilator_explicit_sequences():
     _compare("verilator", "defaults", _stream(config, ["lattice"]), valid, ready)
 
 
-def test_icarus_cycles_equal_model():
+@pytest.mark.parametrize("config_name", ["defaults", "lanes2"])
+def test_icarus_cycles_equal_model(config_name):
     """Both gaps at once on the densest frame (64 x 64: Icarus runs the core at a few hundred
-    cycles/s, so photographs are in the slow cases)."""
+    cycles/s, so photographs are in the slow cases), at one and two pixels per clock."""
     _require("icarus")
-    config = OrbConfig(**SIZES["icarus"])
-    _compare("icarus", "defaults", _stream(config, ["lattice"]),
+    config = OrbConfig(**{**SIZES["icarus"], **CONFIGS[config_name]})
+    _compare("icarus", config_name, _stream(config, ["lattice"]),
              cycles.duty(0.7, 5), cycles.duty(0.3, 6))
 
 

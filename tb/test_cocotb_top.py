@@ -65,11 +65,14 @@ CONFIGS = {
     # run with -m slow.
     "fast12-sad-q10": {"fast_arc": 12, "score": "sad", "gaussian": 10},
     "blur-bins8": {"blur_before_fast": True, "angle_bins": 8},
+    # Two pixels per clock (beats of two lanes): the records of one.
+    "lanes2": {"pixels_per_clock": 2},
 }
 
 #: Configurations of the default suite; the others are marked slow.
-DEFAULT_CONFIGS = {"verilator": ["defaults", "cells0", "fast12-sad-q10", "blur-bins8"],
-                   "icarus": ["defaults", "cells0", "fast12-sad-q10", "blur-bins8", "bins360"]}
+DEFAULT_CONFIGS = {"verilator": ["defaults", "cells0", "fast12-sad-q10", "blur-bins8", "lanes2"],
+                   "icarus": ["defaults", "cells0", "fast12-sad-q10", "blur-bins8", "bins360",
+                              "lanes2"]}
 
 #: Frames of each Icarus case (a 64 x 64 frame costs 20-40 s there), chosen for keypoints
 #: under that configuration (a blurred FAST finds none in the photograph crops or the
@@ -85,6 +88,7 @@ ICARUS_FRAMES = {
     "q10": ["saturated"],
     "fast12-sad-q10": ["noise"],
     "blur-bins8": ["noise"],
+    "lanes2": ["astronaut", "lattice"],
 }
 
 #: Frames of each Verilator case, in streaming order (back to back, no reset).

@@ -91,6 +91,27 @@ def test_cycles_match_rtl_on_malformed_frames():
         rtl_timeline(config, beats, footers, valid, ready)
 
 
+@pytest.mark.parametrize("changes,frames,valid_duty,ready_duty", [
+    ({}, ["camera", "noise"], 1.0, 1.0),
+    # two engines, which drop keypoints and hold the input while they wait for their bins;
+    # tvalid gaps and backpressure
+    ({"engines": 2, **DENSE}, ["noise", "dots"], 0.7, 0.05),
+], ids=["free", "engines2-both"])
+def test_cycles_match_rtl_at_two_lanes(changes, frames, valid_duty, ready_duty):
+    """Two pixels per clock: beats of two columns, captures of 19 beats, the bins after the
+    captures, the stall of the next cycle; the model equal to the RTL on every cycle."""
+    config = OrbConfig(**{**BASE, **changes, "pixels_per_clock": 2})
+    images = {**FRAMES, "dots": _dots()}
+    beats = [b for name in frames for b in video.beats_of(images[name], 2)]
+    valid, ready = cycles.duty(valid_duty, 21), cycles.duty(ready_duty, 22)
+    model = cycles.simulate(beats, config, valid, ready)
+    assert (model.inputs, model.outputs, model.stalls, model.peaks) == \
+        rtl_timeline(config, beats, len(frames), valid, ready)
+    if valid_duty == 1.0 and ready_duty == 1.0:
+        # Back to back without backpressure: the frame's beats, its flush and frame_done.
+        assert model.inputs[W * H // 2] - model.inputs[0] == cycles.frame_period(config)
+
+
 def test_frame_period_without_stalls_is_pixels_plus_flush():
     """Back to back with no backpressure, a frame takes width*height + flush + 1 cycles (the
     pixels, the flush and the cycle of frame_done), as the manifest says."""

@@ -37,8 +37,11 @@ def test_proof(proof, workdir):
         assert failed == {proof.false_name}, result.summary()
 
 
-def test_no_combinational_handshake_paths(workdir):
-    ok, _seconds, log = proofs.structural_check(workdir / "structural")
+@pytest.mark.parametrize("lanes", [1, 2])
+def test_no_combinational_handshake_paths(workdir, lanes):
+    """Also at two pixels per clock, where the stall is computed in the cycle it is used."""
+    config = proofs.cells.CONFIG.replace(pixels_per_clock=lanes)
+    ok, _seconds, log = proofs.structural_check(workdir / f"structural{lanes}", config)
     assert ok, log
 
 

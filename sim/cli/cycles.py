@@ -98,7 +98,7 @@ def run(args):
         prepare_output(json_out)
     if note:
         print(f"{PROG} cycles: note: {args.image}: {note}", file=sys.stderr)
-    beats = video.beats_of(image) * args.frames
+    beats = video.beats_of(image, config.pixels_per_clock) * args.frames
     run = CYCLE_BACKENDS[args.backend][0]
     start = time.perf_counter()
     timeline = run(beats, config, cycles.duty(args.valid_duty, args.valid_seed),

@@ -152,11 +152,19 @@ class LeanDriver(Task):
         Cycle in which each frame's first and last pixel was accepted.
     """
 
-    def __init__(self, dut, frames, thresholds, gaps=None):
+    def __init__(self, dut, frames, thresholds, gaps=None, lanes=1):
         self._dut = dut
-        self._h, self._w = frames[0].shape
+        self._h, width = frames[0].shape
         self._frames = len(frames)
-        self._pixels = np.concatenate([f.ravel() for f in frames]).tolist()
+        # A beat of ``lanes`` pixels, lane 0 (the leftmost) in the low byte; _w counts beats.
+        self._w = width // lanes
+        pixels = np.concatenate([f.ravel() for f in frames])
+        if lanes == 1:
+            self._pixels = pixels.tolist()
+        else:
+            words = pixels.reshape(-1, lanes).astype(np.uint64)
+            self._pixels = (words << (8 * np.arange(lanes, dtype=np.uint64))).sum(
+                axis=1, dtype=np.uint64).tolist()
         self._thresholds = thresholds
         self._gaps = gaps
         self.done = Event()
@@ -567,9 +575,14 @@ class CoreTB:
         self.scoreboard = Scoreboard(self.model, self.names, len(self.frames),
                                      args.get("check", True))
         self.received = []
+        lanes = self.config.pixels_per_clock
+        if self.kind == "axi" and lanes > 1:
+            raise ValueError(f"the axi driver sends one pixel per clock, not {lanes}; use the "
+                             f"lean driver")
         if self.kind == "lean":
-            pixels = sum(img.size for img in self.frames)
-            self.driver = LeanDriver(dut, self.frames, self.thresholds, _gaps(rng, valid, pixels))
+            beats = sum(img.size for img in self.frames) // lanes
+            self.driver = LeanDriver(dut, self.frames, self.thresholds, _gaps(rng, valid, beats),
+                                     lanes)
             self.monitor = LeanMonitor(dut, gaps=_gaps(rng, ready, 65536))
         elif self.kind == "axi":
             self.driver = AxiDriver(dut, self.frames, self.thresholds,
