@@ -233,11 +233,14 @@ def _config(sim, config_name):
     return OrbConfig(**{**SIZES[sim], **CONFIGS[config_name]})
 
 
-def test_core_vga_photograph(record_property):
-    """The astronaut at 640 x 480, default configuration, on Verilator: every record."""
+@pytest.mark.parametrize("lanes", [1, 2])
+def test_core_vga_photograph(record_property, lanes):
+    """The astronaut at 640 x 480, default configuration, on Verilator, at one and two pixels
+    per clock: every record."""
     _require("verilator")
-    config = OrbConfig()
-    _run("verilator", "vga", config, ["astronaut-640x480"], [vga_astronaut()], record_property)
+    config = OrbConfig(pixels_per_clock=lanes)
+    _run("verilator", "vga" if lanes == 1 else f"vga-lanes{lanes}", config,
+         ["astronaut-640x480"], [vga_astronaut()], record_property)
 
 
 @pytest.mark.parametrize("sim, config_name", [
