@@ -1,9 +1,14 @@
-"""The accelerator: AXI4-Stream video in, keypoint records out (one pixel per clock).
+"""The accelerator: AXI4-Stream video in, keypoint records out (one or two pixels per clock).
 
 Stages and their alignment follow ``docs/architecture.md``. Every stage of the pixel pipeline
 advances on one enable ``en`` (an accepted pixel or a flush step), so it has fixed latencies
 counted in ``en`` cycles; ``pos[k]`` is the position of the beat accepted ``k`` en-cycles ago
 and every stage finds its centre as a constant offset from it.
+
+With ``pixels_per_clock`` = 2 a beat holds two columns: ``pos[k]`` is then its left column,
+every 2-D stage has two lanes, and the differences from one lane are in ``docs/architecture.md``
+("Two pixels per clock, built"): a keypoint starts with its lane, its bin comes after its
+capture (``late_bin``), and the stall is the next cycle's condition rather than a register.
 
 The enable is a register (a copy per group of stages), and so is the beat: the input
 (``VideoIn``) decides in one cycle what the pipeline does in the next, from a ``stall`` that
