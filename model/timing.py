@@ -304,6 +304,9 @@ def timing(config):
         bin_delay = 0
         delays = moments_delays(config)
         moments_delay = None
+    # En-cycles from a start to its bin at the engines, by x mod P (with lanes only: at one
+    # lane the bin comes during the capture).
+    bin_at = None if lanes == 1 else tuple(d + moments_latency(lanes) + l_cordic for d in delays)
     if config.blur_before_fast:
         fast_stage = brief_in + WINDOW + FAST
         fast_offset = 6
@@ -320,18 +323,13 @@ def timing(config):
     if lanes > 1:
         # The last keypoint's bin comes after its capture, through the en-driven moments and
         # CORDIC: the flush goes on until it has.
-        bins = [d + moments_latency(lanes) + l_cordic for d in delays]
-        beyond += max(0, max(bins) - min(engine_beats(lanes, n) - 1 for n in range(lanes)))
+        beyond += max(0, max(bin_at) - min(engine_beats(lanes, n) - 1 for n in range(lanes)))
     return {
         "fast_stage": fast_stage, "fast_offset": fast_offset,
         "candidate_stage": candidate_stage, "candidate_offset": fast_offset + 1,
         "blur_delay": blur_delay, "bin_delay": bin_delay,
         "brief_in": brief_in, "start_stage": brief_in, "moments_delay": moments_delay,
-        "moments_delays": delays,
-        # En-cycles from a start to its bin at the engines, by x mod P (with lanes only: at
-        # one lane the bin comes during the capture).
-        "bin_at": None if lanes == 1 else tuple(
-            d + moments_latency(lanes) + l_cordic for d in delays),
+        "moments_delays": delays, "bin_at": bin_at,
         "start_rows": rows, "line_rows": ENGINE_COLUMNS + rows,
         "flush": beyond + max(brief_in, candidate_stage) + 2,
     }

@@ -31,7 +31,7 @@ import dataclasses
 
 import numpy as np
 
-__all__ = ["Frame", "frames", "beats_of"]
+__all__ = ["Frame", "frames", "beats_of", "pack_lanes"]
 
 
 @dataclasses.dataclass
@@ -43,6 +43,16 @@ class Frame:
     complete: bool = True
 
 
+def pack_lanes(pixels, lanes):
+    """The beats' words of a flat run of pixels, ``lanes`` a beat, lane 0 (the leftmost) in
+    the low byte: a numpy array of uint64 (the pixels themselves at one lane)."""
+    pixels = np.asarray(pixels)
+    if lanes == 1:
+        return pixels
+    words = pixels.reshape(-1, lanes).astype(np.uint64) << (8 * np.arange(lanes, dtype=np.uint64))
+    return words.sum(axis=1, dtype=np.uint64)
+
+
 def beats_of(image, lanes=1):
     """Return the well-formed beats of one frame: ``[(pixel, tuser, tlast), ...]``, with
     ``lanes`` pixels per beat (lane 0, the leftmost, in the low byte)."""
@@ -51,10 +61,9 @@ def beats_of(image, lanes=1):
         return [(int(p), int(i == 0), int(i % w == w - 1)) for i, p in enumerate(image.ravel())]
     if w % lanes:
         raise ValueError(f"Image width must be a multiple of {lanes} lanes, not {w}")
-    words = image.reshape(-1, lanes).astype(np.uint64) << (8 * np.arange(lanes, dtype=np.uint64))
     per_line = w // lanes
     return [(int(v), int(i == 0), int(i % per_line == per_line - 1))
-            for i, v in enumerate(words.sum(axis=1, dtype=np.uint64))]
+            for i, v in enumerate(pack_lanes(image.ravel(), lanes))]
 
 
 def frames(beats, config):

@@ -54,7 +54,7 @@ from cocotb.triggers import (ClockCycles, Event, ReadOnly, RisingEdge, SimTimeou
                              with_timeout)
 from cocotb.utils import get_sim_time
 
-from orbacc.model import OrbConfig, extract, records
+from orbacc.model import OrbConfig, extract, records, video
 from orbacc.sim.simulate.runner import Monitor, Task, cocotb_args, write_metrics
 
 __all__ = ["CLOCK_NS", "Beat", "load_frame", "LeanDriver", "LeanMonitor", "AxiDriver",
@@ -158,13 +158,8 @@ class LeanDriver(Task):
         self._frames = len(frames)
         # A beat of ``lanes`` pixels, lane 0 (the leftmost) in the low byte; _w counts beats.
         self._w = width // lanes
-        pixels = np.concatenate([f.ravel() for f in frames])
-        if lanes == 1:
-            self._pixels = pixels.tolist()
-        else:
-            words = pixels.reshape(-1, lanes).astype(np.uint64)
-            self._pixels = (words << (8 * np.arange(lanes, dtype=np.uint64))).sum(
-                axis=1, dtype=np.uint64).tolist()
+        self._pixels = video.pack_lanes(np.concatenate([f.ravel() for f in frames]),
+                                        lanes).tolist()
         self._thresholds = thresholds
         self._gaps = gaps
         self.done = Event()

@@ -498,6 +498,15 @@ def _cells_queues(config):
     return probe.submodule("queue"), probe.submodule("head")
 
 
+def _queue_proof(m, queue, name, depth, width):
+    """Elaborate ``queue`` (a FIFO with w/r handshakes) into ``m`` as submodule ``name``
+    beside a model of the same queue: returns its probe, the properties and the model."""
+    inner, probe = elaborate(queue)
+    m.submodules[name] = inner
+    push, pop = queue.w_en & queue.w_rdy, queue.r_en & queue.r_rdy
+    return probe, Properties(m), _ModelQueue(m, "model", depth, push, pop, [(width, queue.w_data)])
+
+
 class BlockQueueProof(Elaboratable):
     """The keypoint queue of ``Cells`` (``hw/queue.py``'s ``BlockQueue``, its width and depth)
     alone, every input free (``w_en``, ``w_data``, ``r_en``, reset), k-induction.
@@ -526,11 +535,7 @@ class BlockQueueProof(Elaboratable):
     def elaborate(self, platform):
         m = Module()
         q = self.queue
-        inner, probe = elaborate(q)
-        m.submodules.queue = inner
-        p = Properties(m)
-        push, pop = q.w_en & q.w_rdy, q.r_en & q.r_rdy
-        mq = _ModelQueue(m, "model", self.depth, push, pop, [(q.width, q.w_data)])
+        probe, p, mq = _queue_proof(m, q, "queue", self.depth, q.width)
         entry = Array(mq.fields[0])
         s = _Stages(q, probe)
         fifo_invariants(p, probe, "buffer")
@@ -611,11 +616,8 @@ class HeadQueueProof(Elaboratable):
     def elaborate(self, platform):
         m = Module()
         q = self.queue
-        inner, probe = elaborate(q)
-        m.submodules.head = inner
-        p = Properties(m)
+        probe, p, mq = _queue_proof(m, q, "head", 3, self.width)
         push, pop = q.w_en & q.w_rdy, q.r_en & q.r_rdy
-        mq = _ModelQueue(m, "model", 3, push, pop, [(self.width, q.w_data)])
         level = mq.level
         p.asserts(q.level == level, "head queue: level counts the words written and not read")
         p.asserts(q.w_rdy == (level < 3), "head queue: w_rdy while it holds fewer than 3")
