@@ -39,7 +39,7 @@ which is the raster order of the survivors.
 """
 
 from amaranth.hdl import Array, Cat, Const, Module, Mux, Signal, signed
-from amaranth.lib import data, wiring
+from amaranth.lib import data, stream, wiring
 from amaranth.lib.fifo import SyncFIFOBuffered
 from amaranth.lib.wiring import In, Out
 
@@ -63,10 +63,15 @@ from .nms import Nms
 from .records import Records
 from .video import VideoIn, axis_signature
 
-__all__ = ["OrbTop", "timing", "status_layout"]
+__all__ = ["OrbTop", "timing", "status_layout", "band_signature"]
 
 #: Rows of the patch (2 * 18 + 1), the oldest rows of the blurred line buffer.
 _SIDE = 2 * model_brief.REACH + 1
+
+
+def band_signature(config):
+    """The stream of a level core's band counts (``OrbTop(..., band_counts=True).bands``)."""
+    return stream.Signature(range(config.band_depth + 1), always_ready=True)
 
 
 def status_layout(config):
@@ -90,9 +95,19 @@ class OrbTop(wiring.Component):
         Keypoint records, then a footer with ``tlast`` (``orbacc.model.records``).
     threshold_high, threshold_low : In(8)
         Run-time thresholds, sampled at each start of frame.
+    status : Out(status_layout(config))
+        Peak occupancies since reset (of level 0 in a pyramid).
+    bands : Out(stream.Signature(range(band_depth + 1), always_ready=True))
+        With ``band_counts`` only: the records of each band (``band_rows`` rows), in band
+        order, each count as soon as every keypoint of the band has started or been dropped.
+        A pyramid's merge takes exactly that many records of a level before it turns to the
+        next band of the model's order (``orbacc.hw.pyramid``).
+
+    With ``config.levels`` > 1 the component is the pyramid (``orbacc.hw.pyramid``): the same
+    ports, with every level's records and footers on ``m_axis``.
     """
 
-    def __init__(self, config):
+    def __init__(self, config, *, band_counts=False):
         try:
             self._check(config)
         except (TypeError, ValueError):
@@ -100,14 +115,21 @@ class OrbTop(wiring.Component):
             self._MustUse__silence = True
             raise
         self._config = config
-        self._timing = timing(config)
-        super().__init__({
+        self._band_counts = bool(band_counts)
+        self._timing = timing(config.level_config(0))
+        members = {
             "s_axis":         In(axis_signature(PIXEL_BITS * config.pixels_per_clock)),
             "m_axis":         Out(axis_signature(records.BEAT_BITS)),
             "threshold_high": In(8, init=config.threshold_high),
             "threshold_low":  In(8, init=config.threshold_low),
             "status":         Out(status_layout(config)),
-        })
+        }
+        if band_counts:
+            if config.levels != 1:
+                raise ValueError(f"Band counts are those of one level, not of "
+                                 f"{config.levels} levels")
+            members["bands"] = Out(band_signature(config))
+        super().__init__(members)
 
     @staticmethod
     def _check(config):
@@ -125,6 +147,16 @@ class OrbTop(wiring.Component):
         return dict(self._timing)
 
     def elaborate(self, platform):
+        if self._config.levels > 1:
+            from .pyramid import Pyramid
+            m = Module()
+            m.submodules.pyramid = pyramid = Pyramid(self._config)
+            wiring.connect(m, wiring.flipped(self.s_axis), pyramid.s_axis)
+            wiring.connect(m, pyramid.m_axis, wiring.flipped(self.m_axis))
+            m.d.comb += [pyramid.threshold_high.eq(self.threshold_high),
+                         pyramid.threshold_low.eq(self.threshold_low),
+                         self.status.eq(pyramid.status)]
+            return m
         m = Module()
         cfg = self._config
         t = self._timing
@@ -580,4 +612,36 @@ class OrbTop(wiring.Component):
             out.candidates.eq(cells.candidates), out.overflow.eq(cells.overflow),
             out.errors.eq(errors),
         ]
+        if self._band_counts:
+            self._bands(m, start, sy, frame_done)
         return m
+
+    def _bands(self, m, start, sy, frame_done):
+        """Count the starts of each band and give each count once the band is over.
+
+        Starts come in raster order and the start stage's centre row ``sy`` moves down one
+        row at a time, so a band is over once that row is the next band's first: a start in
+        that cycle is the next band's (its keypoint is at ``sy``). The bottom bands end with
+        the frame (``frame_done`` comes after the last start): their counts follow it, one a
+        cycle, the band open at the frame's end first and zeros after it.
+        """
+        cfg = self._config
+        rows = cfg.band_rows
+        n = -(-cfg.height // rows)
+        closed = Signal(range(n + 1), name="bands_closed")
+        count = Signal(range(cfg.band_depth + 1), name="band_starts")
+        next_row = Signal.like(sy, name="band_next_row", init=rows)
+        closing = Signal(name="bands_closing")
+        m.d.comb += self.bands.payload.eq(count)
+        with m.If(closing):
+            m.d.comb += self.bands.valid.eq(1)
+            m.d.sync += [closed.eq(closed + 1), count.eq(0)]
+            with m.If(closed == n - 1):
+                m.d.sync += [closing.eq(0), closed.eq(0), next_row.eq(rows)]
+        with m.Elif(frame_done):
+            m.d.sync += [closing.eq(1), count.eq(count + start)]
+        with m.Elif((sy == next_row) & (closed < n - 1)):
+            m.d.comb += self.bands.valid.eq(1)
+            m.d.sync += [closed.eq(closed + 1), count.eq(start), next_row.eq(next_row + rows)]
+        with m.Else():
+            m.d.sync += count.eq(count + start)

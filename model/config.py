@@ -39,7 +39,6 @@ _BOOL_WORDS = {"true": True, "1": True, "yes": True, "on": True,
 #: (the model runs them all). Widening what the hardware builds is an edit of this table.
 NOT_BUILT = {
     "pixels_per_clock": ((1, 2), "4 and 8 pixels per clock are in the model only"),
-    "levels": ((1,), "the pyramid is in the model only"),
 }
 
 
@@ -185,6 +184,10 @@ class OrbConfig:
                 values = " or ".join(str(v) for v in built)
                 raise ConfigError(f"{field} must be {values}, not {value} ({field}={value} is "
                                   f"not built yet: {why})")
+        if self.levels > 1 and self.pixels_per_clock != 1:
+            raise ConfigError(f"pixels_per_clock must be 1 with levels={self.levels}, not "
+                              f"{self.pixels_per_clock} (a pyramid's resizers take one pixel "
+                              f"per clock)")
         return self
 
     @property
@@ -291,6 +294,13 @@ class OrbConfig:
         the reservations (at most two records per engine in flight, the beats in the queue's
         registers) never run out."""
         return 2 * self.engines + 4
+
+    @property
+    def level_queue_depth(self):
+        """Record beats each level of a pyramid keeps for the merge (``orbacc.hw.pyramid``):
+        512 (a block RAM queue, measured against the peaks of the bundled photographs in
+        ``docs/synthesis.md``)."""
+        return 512
 
     @property
     def x_bits(self):
