@@ -122,7 +122,7 @@ class Pyramid(wiring.Component):
             # counts in another (a count can not wait: the queue holds a frame's bands).
             depth = cfg.level_queue_depth
             queue = SyncFIFOBuffered(width=records.BEAT_BITS + 1, depth=depth)
-            m.submodules[f"level{lv}_records"] = queue
+            m.submodules[f"queue{lv}"] = queue
             m.d.comb += [queue.w_en.eq(core.m_axis.tvalid),
                          queue.w_data.eq(Cat(core.m_axis.tdata, core.m_axis.tlast)),
                          core.m_axis.tready.eq(queue.w_rdy),
@@ -132,7 +132,7 @@ class Pyramid(wiring.Component):
                          queue.r_en.eq(merge.records[lv].tready)]
             bands = -(-lc.height // lc.band_rows)
             counts = SyncFIFOBuffered(width=merge.count_bits, depth=2 * bands + 2)
-            m.submodules[f"level{lv}_bands"] = counts
+            m.submodules[f"counts{lv}"] = counts
             m.d.comb += [counts.w_en.eq(core.bands.valid), counts.w_data.eq(core.bands.payload),
                          merge.bands[lv].valid.eq(counts.r_rdy),
                          merge.bands[lv].payload.eq(counts.r_data),

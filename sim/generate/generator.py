@@ -26,11 +26,27 @@ def verilog_text(config):
 
 def manifest(config, text, *, top=TOP_NAME):
     """Return the manifest of the core (a JSON-ready dict), given its Verilog ``text`` in which
-    the top is module ``top``. :func:`orbacc.sim.generate.ip.write_ip` adds the IP folder's entries."""
+    the top is module ``top``. :func:`orbacc.sim.generate.ip.write_ip` adds the IP folder's entries.
+
+    With more than one level, ``pipeline`` describes level 0's core and ``pyramid`` the levels;
+    the cycle counts of a pyramid are not modelled (``orbacc.model.cycles`` covers one level), so
+    ``pipeline`` gives level 0's alone and says so."""
+    levels, full = config.levels, config
+    pyramid = None
+    if levels > 1:
+        pyramid = {"levels": levels, "scale_factor": config.scale_factor,
+                   "level_sizes": [list(s) for s in config.level_sizes],
+                   "level_queue_depth": config.level_queue_depth,
+                   "output": "the records of every level in the model's order of bands "
+                             "(orbacc.model.pipeline), then one level footer per level "
+                             f"(tlast 0, bit {records.LEVEL_FOOTER_BIT} set), then the footer",
+                   "cycles_note": "pipeline gives level 0's core alone: the cycles of a "
+                                  "pyramid are not modelled"}
+        config = config.level_config(0)
     t = timing(config)
-    return {
+    out = {
         "top": top,
-        "config": config.to_dict(),
+        "config": full.to_dict(),
         "ports": [{"name": p.name, "direction": _DIRECTIONS[p.direction], "width": p.width}
                   for p in read_ports(text, top)],
         "clock": {"name": "clk", "edge": "rising"},
@@ -80,4 +96,7 @@ def manifest(config, text, *, top=TOP_NAME):
             "line_buffer_rows": {"raw": t["line_rows"], "blurred": t["line_rows"], "score": 3},
         },
     }
+    if pyramid is not None:
+        out["pyramid"] = pyramid
+    return out
 

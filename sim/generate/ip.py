@@ -441,8 +441,18 @@ def _prune(modules, top):
                         or (d == "input" and p not in live_names)}
             drop_ports[module.name] = gone
             ports = set(module.ports) - gone
+            # A dropped output that the module still reads (a counter whose value is also a
+            # port) keeps its reg declaration; one declared only as the port becomes a wire.
+            inner = {item.name for item in module.items
+                     if item.kind == "decl" and not item.direction}
+            for item in module.items:
+                if (item.kind == "decl" and item.direction == "output" and item.name in gone
+                        and item.name in live_names and item.name not in inner):
+                    item.lines = [re.sub(r"^  output", "  wire", l) for l in item.lines]
+                    item.direction = None
             keep = [item for k, item in enumerate(module.items)
-                    if (k in live_items and not (item.kind == "decl" and item.name in gone))
+                    if (k in live_items and not (item.kind == "decl" and item.direction
+                                                 and item.name in gone))
                     or (item.kind == "decl" and item.name in ports)]
             if len(keep) != len(module.items) or gone:
                 changed = True
