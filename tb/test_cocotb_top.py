@@ -67,12 +67,16 @@ CONFIGS = {
     "blur-bins8": {"blur_before_fast": True, "angle_bins": 8},
     # Two pixels per clock (beats of two lanes): the records of one.
     "lanes2": {"pixels_per_clock": 2},
+    # A pyramid: every level's records in the model's order, the level footers.
+    "levels2": {"levels": 2},
+    "levels3": {"levels": 3},
 }
 
 #: Configurations of the default suite; the others are marked slow.
-DEFAULT_CONFIGS = {"verilator": ["defaults", "cells0", "fast12-sad-q10", "blur-bins8", "lanes2"],
+DEFAULT_CONFIGS = {"verilator": ["defaults", "cells0", "fast12-sad-q10", "blur-bins8", "lanes2",
+                                 "levels3"],
                    "icarus": ["defaults", "cells0", "fast12-sad-q10", "blur-bins8", "bins360",
-                              "lanes2"]}
+                              "lanes2", "levels2"]}
 
 #: Frames of each Icarus case (a 64 x 64 frame costs 20-40 s there), chosen for keypoints
 #: under that configuration (a blurred FAST finds none in the photograph crops or the
@@ -89,6 +93,8 @@ ICARUS_FRAMES = {
     "fast12-sad-q10": ["noise"],
     "blur-bins8": ["noise"],
     "lanes2": ["astronaut", "lattice"],
+    "levels2": ["astronaut"],
+    "levels3": ["astronaut"],
 }
 
 #: Frames of each Verilator case, in streaming order (back to back, no reset).
@@ -233,14 +239,15 @@ def _config(sim, config_name):
     return OrbConfig(**{**SIZES[sim], **CONFIGS[config_name]})
 
 
-@pytest.mark.parametrize("lanes", [1, 2])
-def test_core_vga_photograph(record_property, lanes):
+@pytest.mark.parametrize("lanes, levels", [(1, 1), (2, 1), (1, 4)],
+                         ids=["vga", "vga-lanes2", "vga-levels4"])
+def test_core_vga_photograph(record_property, lanes, levels):
     """The astronaut at 640 x 480, default configuration, on Verilator, at one and two pixels
-    per clock: every record."""
+    per clock and with four levels: every record and footer."""
     _require("verilator")
-    config = OrbConfig(pixels_per_clock=lanes)
-    _run("verilator", "vga" if lanes == 1 else f"vga-lanes{lanes}", config,
-         ["astronaut-640x480"], [vga_astronaut()], record_property)
+    config = OrbConfig(pixels_per_clock=lanes, levels=levels)
+    name = "vga" + (f"-lanes{lanes}" if lanes > 1 else "") + (f"-levels{levels}" if levels > 1 else "")
+    _run("verilator", name, config, ["astronaut-640x480"], [vga_astronaut()], record_property)
 
 
 @pytest.mark.parametrize("sim, config_name", [

@@ -464,6 +464,8 @@ class Scoreboard:
         self.mismatch = None
         self.compared = 0
         self.footers = []
+        self._level_footers = []
+        self._footer_beats = 1
         self.finished = Event()
         self.log = logging.getLogger("cocotb.tb.core.scoreboard")
 
@@ -489,8 +491,16 @@ class Scoreboard:
                        f"tlast={int(beat.tlast)} at cycle {beat.cycle}", kind="extra beat",
                        frame=beat.frame, cycle=beat.cycle)
             return
+        if not beat.tlast and records.is_level_footer(beat.tdata):
+            # A pyramid's level footer: its counts join the frame's footer.
+            self._level_footers.append(beat.tdata)
+            return
         if beat.tlast:
-            _, footer = records.decode([(beat.tdata, True)])
+            levels = [(word, False) for word in self._level_footers]
+            _, footer = records.decode(levels + [(beat.tdata, True)])
+            # The level footers are compared with the footer, as its level<l>_ counts.
+            self._footer_beats = 1 + len(levels)
+            self._level_footers = []
             self.footers.append(footer)
         if self._check:
             self._compare(beat)
@@ -524,7 +534,7 @@ class Scoreboard:
                            kind="footer differs", record="footer",
                            fields={k: {"rtl": got.get(k), "model": want_footer.get(k)}
                                    for k in keys}, **at)
-            self.compared += 1
+            self.compared += self._footer_beats
             return
         (got,), _ = records.decode([(beat.tdata, False), (0, True)])
         if self._index >= len(want_kps):
