@@ -425,13 +425,13 @@ def test_one_level_is_unchanged_and_level_zero_does_not_depend_on_levels():
     assert {r["level"] for r in records} == {0, 1, 2, 3}
 
 
-def test_the_core_refuses_levels():
+def test_the_core_refuses_a_pyramid_of_lanes():
     from orbacc.hw.top import OrbTop
     from orbacc.sim.simulate import backends
-    with pytest.raises(ValueError, match="levels must be 1.*not 4"):
-        OrbTop(OrbConfig(levels=4))
-    with pytest.raises(ValueError, match="levels=2 is not built"):
-        backends._check_config(OrbConfig(levels=2))
+    with pytest.raises(ValueError, match="pixels_per_clock must be 1 with levels=4, not 2"):
+        OrbTop(OrbConfig(levels=4, pixels_per_clock=2))
+    with pytest.raises(ValueError, match="pixels_per_clock must be 1 with levels=2, not 2"):
+        backends._check_config(OrbConfig(levels=2, pixels_per_clock=2))
 
 
 def test_cli_detect_and_refusals(tmp_path, capsys):
@@ -447,7 +447,7 @@ def test_cli_detect_and_refusals(tmp_path, capsys):
     assert [r["level"] for r in doc["keypoints"]] == f.level.tolist()
     capsys.readouterr()
     for argv in (["detect", "skimage:camera", "--backend", "opencv", *size, "--json", str(out)],
-                 ["generate", *size, "-o", str(tmp_path / "gen")]):
+                 ["generate", *size, "pixels_per_clock=2", "-o", str(tmp_path / "gen")]):
         assert cli.main(argv) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "levels" in err and "Traceback" not in err
