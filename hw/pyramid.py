@@ -48,7 +48,7 @@ class Pyramid(wiring.Component):
     threshold_high, threshold_low : In(8)
         Run-time thresholds of every level, sampled at each level's start of frame.
     status : Out(status_layout(config))
-        Level 0's peak occupancies.
+        Level 0's peak occupancies and those of the level queues.
     """
 
     def __init__(self, config):
@@ -89,7 +89,9 @@ class Pyramid(wiring.Component):
             m.d.comb += [core.threshold_high.eq(self.threshold_high),
                          core.threshold_low.eq(self.threshold_low)]
             if lv == 0:
-                m.d.comb += self.status.eq(core.status)
+                m.d.comb += [self.status.peak_keypoint_queue.eq(core.status.peak_keypoint_queue),
+                             self.status.peak_band_records.eq(core.status.peak_band_records),
+                             self.status.peak_output_queue.eq(core.status.peak_output_queue)]
             # The level's pixels go to its core and to the next resizer, once both are ready.
             nxt = None
             if lv + 1 < cfg.levels:
@@ -130,6 +132,9 @@ class Pyramid(wiring.Component):
                          merge.records[lv].tdata.eq(queue.r_data[:records.BEAT_BITS]),
                          merge.records[lv].tlast.eq(queue.r_data[records.BEAT_BITS]),
                          queue.r_en.eq(merge.records[lv].tready)]
+            peak = getattr(self.status, f"peak_level{lv}_queue")
+            with m.If(queue.level > peak):
+                m.d.sync += peak.eq(queue.level)
             bands = -(-lc.height // lc.band_rows)
             counts = SyncFIFOBuffered(width=merge.count_bits, depth=2 * bands + 2)
             m.submodules[f"counts{lv}"] = counts

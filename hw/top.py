@@ -75,12 +75,19 @@ def band_signature(config):
 
 
 def status_layout(config):
-    """Peak occupancies since reset: what ``orbacc cycles`` reads to size the buffers."""
-    return data.StructLayout({
+    """Peak occupancies since reset: what ``orbacc cycles`` reads to size the buffers.
+
+    Those of level 0's core in a pyramid, and then ``peak_level<l>_queue``: the most record
+    beats waiting for the merge in level l's queue (:attr:`OrbConfig.level_queue_depth`)."""
+    fields = {
         "peak_keypoint_queue": range(config.keypoint_queue_depth + 1),
         "peak_band_records":   range(config.band_depth + 1),
         "peak_output_queue":   range(config.output_queue_depth + 1),
-    })
+    }
+    if config.levels > 1:
+        fields.update((f"peak_level{lv}_queue", range(config.level_queue_depth + 1))
+                      for lv in range(config.levels))
+    return data.StructLayout(fields)
 
 
 class OrbTop(wiring.Component):

@@ -99,6 +99,12 @@ class OrbConfig:
         the records never depend on this number, only the cycles do
         (:mod:`orbacc.model.cycles`; the default and its cost are measured in
         ``docs/architecture.md``).
+    level_engines : str
+        Engines of each pyramid level (:attr:`level_engine_counts`): ``"same"`` (``engines`` at
+        every level, the default) or ``"rate"`` (in proportion to the level's pixels, which
+        arrive that much more slowly: ``ceil(engines * w_l * h_l / (width * height))``, at
+        least 2 and at most ``engines``). Fewer engines can drop more keypoints in bursts
+        (``orbacc.model.engine``), so the records may differ from ``"same"``.
     """
 
     width: int = 640
@@ -118,6 +124,7 @@ class OrbConfig:
     levels: int = 1
     scale_factor: float = 1.2
     engines: int = 8
+    level_engines: str = "same"
 
     def __post_init__(self):
         def fail(name, allowed):
@@ -158,6 +165,8 @@ class OrbConfig:
         integer("border", 21, min(self.width, self.height) // 2 - 1)
         integer("band_capacity", 1, 65536, allow_none=True)
         integer("engines", 1, 32)
+        if self.level_engines not in ("same", "rate"):
+            fail("level_engines", "'same' or 'rate'")
         sf = self.scale_factor
         if (isinstance(sf, bool) or not isinstance(sf, numbers.Real)
                 or not math.isfinite(float(sf)) or not _SCALE_MIN < float(sf) <= _SCALE_MAX):
@@ -346,6 +355,16 @@ class OrbConfig:
         return tuple(level_size(self.width, self.height, self.scale_factor, lv)
                      for lv in range(self.levels))
 
+    @property
+    def level_engine_counts(self):
+        """Descriptor engines of each level, level 0 first (:attr:`level_engines`)."""
+        if self.level_engines == "same":
+            return (self.engines,) * self.levels
+        area = self.width * self.height
+        return tuple(self.engines if lv == 0 else
+                     min(self.engines, max(2, -(-self.engines * w * h // area)))
+                     for lv, (w, h) in enumerate(self.level_sizes))
+
     def level_config(self, level):
         """The configuration level ``level`` runs with: these fields with the level's width and
         height and ``levels = 1``.
@@ -361,7 +380,7 @@ class OrbConfig:
             return self
         w, h = self.level_sizes[level]
         fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        fields.update(width=w, height=h, levels=1)
+        fields.update(width=w, height=h, levels=1, engines=self.level_engine_counts[level])
         out = object.__new__(type(self))
         for name, value in fields.items():
             object.__setattr__(out, name, value)
@@ -470,7 +489,7 @@ def _parse_value(name, text, current):
         if low not in _BOOL_WORDS:
             raise ConfigError(f"blur_before_fast must be true or false, not {text!r}")
         return _BOOL_WORDS[low]
-    if name in ("score",):
+    if name in ("score", "level_engines"):
         return text
     if name == "gaussian":
         try:

@@ -161,19 +161,22 @@ def check(config, names, **kwargs):
     ({"levels": 2}, ["camera", "astronaut"], None),
     # Bands of one row at every level, two engines that drop, a sink that takes a beat in three.
     ({"levels": 3, "cell_size": 0, "engines": 2}, ["noise"], lambda c: c % 3 == 0),
-], ids=["2-levels", "3-levels-rows-drops-backpressure"])
+    # Engines by the levels' rates (4, 3, 2).
+    pytest.param({"levels": 3, "engines": 4, "level_engines": "rate"}, ["astronaut"], None,
+                 marks=pytest.mark.slow),
+], ids=["2-levels", "3-levels-rows-drops-backpressure", "3-levels-rate-engines"])
 def test_pyramid_bit_exact(changes, names, ready):
     config = OrbConfig(**{**BASE, **changes})
     check(config, names, **({"ready": ready} if ready else {}))
 
 
+@pytest.mark.slow
 def test_pyramid_odd_sizes():
-    """Level sizes that neither the cells nor the bands divide (72 x 66, 60 x 55, 50 x 46)."""
-    config = OrbConfig(**{**BASE, "width": 72, "height": 66, "levels": 3})
-    assert config.level_sizes == ((72, 66), (60, 55), (50, 46))
-    rng = np.random.default_rng(5)
-    img = skimage.data.astronaut()[..., 1][80:146, 200:272].copy()
-    img[::9, ::7] = rng.integers(0, 256, img[::9, ::7].shape)
+    """Level sizes that neither the cells nor the bands divide (100 x 90, 83 x 75, 69 x 62; the
+    default suite has odd level sizes on Verilator, 160 x 120 at three levels)."""
+    config = OrbConfig(**{**BASE, "width": 100, "height": 90, "levels": 3})
+    assert config.level_sizes == ((100, 90), (83, 75), (69, 62))
+    img = skimage.data.astronaut()[..., 1][60:150, 180:280].copy()
     want = extract(img, config)
     assert set(want.level.tolist()) == {0, 1, 2}
     (beats,) = run_frames(config, [img])

@@ -62,7 +62,7 @@ from ..files import sha256, write_if_changed
 
 __all__ = ["MEMORY_STYLES", "IpError", "Memory", "CleanVerilog", "clean_verilog", "check_name",
            "IpFolder", "write_ip", "RESET_POLICY", "THRESHOLD_POLICY", "KEYPOINT_MEANINGS",
-           "FOOTER_MEANINGS", "ERROR_NAMES", "STATUS_MEANINGS"]
+           "FOOTER_MEANINGS", "ERROR_NAMES", "STATUS_MEANINGS", "status_meaning"]
 
 #: ``--memories`` choices.
 MEMORY_STYLES = ("inferred", "macro")
@@ -1082,6 +1082,16 @@ STATUS_MEANINGS = {
     "peak_output_queue": "most beats in the output queue since reset",
 }
 
+
+
+def status_meaning(field):
+    """The meaning of a ``status`` field, those of a pyramid's level queues included."""
+    level = re.fullmatch(r"peak_level(\d)_queue", field)
+    if level:
+        return f"most record beats of level {level.group(1)} waiting for the merge since reset"
+    return STATUS_MEANINGS.get(field, "")
+
+
 #: The reset and power-up policy, as the manifest and the README state it.
 RESET_POLICY = (
     "Hold rst high for at least one rising edge of clk after power-up, and whenever the core "
@@ -1170,7 +1180,7 @@ def _header(config, name, clean):
         out.append(f"#define {up}_ERROR_{ERROR_NAMES[bit]} (1u << {bit})   /* {meaning} */")
     out += ["", "/* The status output port (peak occupancies since reset). */"]
     for field, lo, width in _status_fields(config):
-        out.append(f"#define {up}_STATUS_{field.upper()}_LSB {lo}u   /* {STATUS_MEANINGS.get(field, '')} */")
+        out.append(f"#define {up}_STATUS_{field.upper()}_LSB {lo}u   /* {status_meaning(field)} */")
         out.append(f"#define {up}_STATUS_{field.upper()}_BITS {width}u")
     out += ["", "/* The configuration the core was generated for. */"]
     for key, value in config.to_dict().items():
@@ -1225,7 +1235,7 @@ def _map(config, name, clean, manifest):
     out += ["", "## Status port (`status`)", "", "| field | bits | width | meaning |",
             "|---|---|---|---|"]
     for field, lo, width in _status_fields(config):
-        out.append(f"| `{field}` | {lo + width - 1}:{lo} | {width} | {STATUS_MEANINGS.get(field, '')} |")
+        out.append(f"| `{field}` | {lo + width - 1}:{lo} | {width} | {status_meaning(field)} |")
     out += ["", "## Memories", "", "| memory | words | bits per word | bits | module |",
             "|---|---|---|---|---|"]
     for mem in clean.memories:
@@ -1424,7 +1434,7 @@ def write_ip(config, out_dir, *, name="orbacc", memories="inferred", initial_val
         "initial_values": initial_values,
         "memories": [m.to_dict() for m in clean.memories],
         "memory_bits": sum(m.bits for m in clean.memories),
-        "status": {f: {"lsb": lo, "bits": w, "meaning": STATUS_MEANINGS.get(f, "")}
+        "status": {f: {"lsb": lo, "bits": w, "meaning": status_meaning(f)}
                    for f, lo, w in _status_fields(config)},
         "thresholds": {"ports": ["threshold_high", "threshold_low"], "policy": THRESHOLD_POLICY},
         "reset_policy": RESET_POLICY,
