@@ -107,15 +107,22 @@ class Pyramid(wiring.Component):
                              nxt.i.payload.eq(src_data)]
                 # The resized level as video: start of frame and end of line from a count of
                 # its pixels.
+                # A queue of pixels after the resizer lets the level's core (or the next
+                # resizer) stall while the resizer goes on, so that a level's engine stall
+                # reaches the input only when it outlasts the queue.
                 w, h = cfg.level_sizes[lv + 1]
+                pixels = SyncFIFOBuffered(width=PIXEL_BITS, depth=cfg.level_pixel_depth)
+                m.submodules[f"pixels{lv + 1}"] = pixels
+                m.d.comb += [pixels.w_en.eq(nxt.o.valid), pixels.w_data.eq(nxt.o.payload),
+                             nxt.o.ready.eq(pixels.w_rdy)]
                 x = Signal(range(w), name=f"level{lv + 1}_x")
                 y = Signal(range(h), name=f"level{lv + 1}_y")
-                src_valid, src_data = nxt.o.valid, nxt.o.payload
+                src_valid, src_data = pixels.r_rdy, pixels.r_data
                 src_user = Signal(name=f"level{lv + 1}_sof")
                 src_last = Signal(name=f"level{lv + 1}_eol")
-                src_ready = nxt.o.ready
+                src_ready = pixels.r_en
                 m.d.comb += [src_user.eq((x == 0) & (y == 0)), src_last.eq(x == w - 1)]
-                with m.If(nxt.o.valid & nxt.o.ready):
+                with m.If(pixels.r_rdy & pixels.r_en):
                     m.d.sync += x.eq(x + 1)
                     with m.If(x == w - 1):
                         m.d.sync += [x.eq(0), y.eq(Mux(y == h - 1, 0, y + 1))]

@@ -312,6 +312,14 @@ class OrbConfig:
         return 512
 
     @property
+    def level_pixel_depth(self):
+        """Pixels of each resized level that a pyramid queues between its resizer and the
+        level's core (``orbacc.hw.pyramid``): 256, so that a level's descriptor engines can
+        stall its core for a keypoint's evaluation (about 270 cycles) while the resizer, and
+        so the input, goes on (a level above 0 gets at most 0.7 pixels a cycle)."""
+        return 256
+
+    @property
     def x_bits(self):
         """Bits of a column index."""
         return max(1, (self.width - 1).bit_length())
