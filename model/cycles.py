@@ -50,7 +50,7 @@ import dataclasses
 
 import numpy as np
 
-from . import cells, engine, fast, nms, timing, video
+from . import cells, engine, fast, nms, pipeline, resize, timing, video
 from .config import ConfigError
 from .gaussian import blur
 
@@ -331,13 +331,306 @@ def footer_latency_bound(config):
     return footer_latency(config) + timing.ENGINE_RESULT + late * per_keypoint
 
 
+class _Core:
+    """One level's core (``hw/top.py``'s ``OrbTop``), stepped one clock cycle at a time.
+
+    Each cycle is two calls, in this order: :meth:`output` (the pipeline, the engines and the
+    output queue, given ``m_axis.tready``), after which :attr:`tready` is the input's
+    ``s_axis.tready`` of the cycle, then :meth:`input` (the input, given ``s_axis.tvalid``).
+    The split follows the RTL: the pipeline of cycle n runs on the input's registers of cycle
+    n - 1, and ``tready`` depends on registers only, so a caller can combine it with other
+    sinks' readies before it decides ``tvalid`` (a pyramid level's core and resizer).
+
+    Parameters
+    ----------
+    beats : list of (pixel, tuser, tlast)
+        Every beat the core will be offered, in order: :meth:`input` presents the next one
+        whenever ``tvalid`` is high (the core needs the frames in advance, for the keypoints
+        their pixels hold).
+    config : OrbConfig
+        A one-level configuration (a pyramid's ``level_config``).
+    band_counts : bool
+        Also count the starts of each band as ``OrbTop(band_counts=True)`` does
+        (:attr:`band_count` after each :meth:`output`).
+    """
+
+    def __init__(self, beats, config, band_counts=False):
+        t = pipeline_timing(config)
+        self.config, self.beats = config, beats
+        self.w, self.h = config.width, config.height
+        self.rows = config.band_rows
+        self.S, self.C, self.co = t["start_stage"], t["candidate_stage"], t["candidate_offset"]
+        self.desc = _DESC + t["start_rows"]
+        self.flush = t["flush"]
+        self.n_engines = config.engines
+        self.depth = config.output_queue_depth
+        self.last_row = self.h - config.border            # first row that holds no candidate
+        # With P lanes a beat is P columns: positions are lane 0's column (x - x mod P), a
+        # capture lasts engine_beats(P, lane) beats, and the engine then waits for its bin,
+        # bin_at en-cycles after the start (by x mod P); at one lane the bin comes during the
+        # capture.
+        self.lanes = lanes = config.pixels_per_clock
+        self.bin_at = t["bin_at"]
+
+        def lane0(column):
+            return column - column % lanes
+
+        self.frames = [f for f in video.frames(beats, config) if f.complete]
+        # Per frame: the beat at the candidate stage that queues each kept candidate, with the
+        # keypoint's start beat, its band's last row and whether it survives the cell rule.
+        self.queued, self.band_peak = [], 0
+        rows, co = self.rows, self.co
+        for f in self.frames:
+            ky, kx, survive, _, peak = _keypoints(f.image, config)
+            self.band_peak = max(self.band_peak, peak)
+            self.queued.append({(lane0(int(xx) + co), int(yy) + co):
+                                ((lane0(int(xx) - timing.START_OFFSET), int(yy) + self.desc),
+                                 int(yy) | (rows - 1), bool(s), int(xx))
+                                for yy, xx, s in zip(ky, kx, survive)})
+        self.frame_index = 0                          # frame being received
+
+        # -- state (all reset to zero, as the RTL's) --------------------------------------------
+        self.state, self.x, self.y, self.count = "Wait", 0, 0, 0
+        self.held, self.held_tlast = False, False
+        depth_pos = max(self.S, self.C) + 1
+        self.pos = collections.deque([(0, 0, -1)] * depth_pos, maxlen=depth_pos)  # (x, y, frame)
+        self.queue = _BlockQueue(config.keypoint_queue_depth - 4)
+        self.head_q = _HeadQueue()
+        self.decision = None                          # (start, frame, band_last, survive, x)
+        self.queue_peak = 0
+        # Engines: beats still to copy (0: not copying), en-cycles until the bin (with lanes;
+        # 0: none awaited), the cycle of the last beat and the lane, cycle from which free.
+        n = self.n_engines
+        self.left = [0] * n
+        self.bin_left = [0] * n
+        self.last_beat = [0] * n
+        self.bin_cycle = [None] * n
+        self.engine_lane = [0] * n
+        self.free_at = [0] * n
+        self.results = collections.deque()            # cycles of the records to come, in order
+        self.out = _Fifo(self.depth)
+        self.used, self.read_d, self.outstanding, self.pending = 0, False, 0, False
+        # The input decides in cycle n what the pipeline does in cycle n + 1: the enable, the
+        # beat and frame_done are registers between them (``en``, ``beat``, ``frame_done``).
+        self.en, self.beat, self.frame_done = False, None, False
+        self.stall = False
+        self.i = 0                                    # the next beat to offer
+        # _bands: bands closed in this frame, starts in the open band, the next band's first
+        # row, and the counts of the bottom bands after the frame.
+        self.band_counts = band_counts
+        self.bands_n = -(-self.h // self.rows)
+        self.closed, self.band_starts, self.next_row, self.closing = 0, 0, self.rows, False
+        self.band_count = None
+
+    @property
+    def peaks(self):
+        return {"output_queue": self.out.peak, "band_records": self.band_peak,
+                "keypoint_queue": self.queue_peak}
+
+    @property
+    def tready(self):
+        """``s_axis.tready`` in this cycle (valid after :meth:`output`)."""
+        if self.state == "Wait":
+            return not self.held and not self.stall
+        return self.state == "Frame" and not self.stall
+
+    def _head_at_start(self):
+        sx, sy, sf = self.pos[self.S - 1]
+        hd = self.head_q.reg
+        return hd is not None and hd[0] == (sx, sy) and hd[1] == sf
+
+    def _bound(self, k):
+        """The engine needs the stream to move on: it copies, or waits for its bin."""
+        return self.left[k] > 0 or self.bin_left[k] > 0
+
+    def _free_engines(self, now):
+        return [k for k in range(self.n_engines) if not self._bound(k) and now >= self.free_at[k]]
+
+    def output(self, cycle, ready):
+        """The pipeline's cycle, given ``m_axis.tready``: return the beat that leaves on
+        ``m_axis`` (True for a footer, False for a record) or None."""
+        left, bin_left, pos = self.left, self.bin_left, self.pos
+        head_q, queue, out = self.head_q, self.queue, self.out
+        en, beat, frame_done = self.en, self.beat, self.frame_done
+        lanes, n_engines = self.lanes, self.n_engines
+        # -- combinational ----------------------------------------------------------------------
+        match = self._head_at_start()
+        # The engines matter only to a keypoint at the start stage.
+        free = self._free_engines(cycle) if match else []
+        copying = match and all(self._bound(k) for k in range(n_engines))
+        start = en and match and bool(free)
+        drop = en and match and not free and copying
+        w_valid = bool(self.results) and self.results[0] == cycle
+        room = self.used <= self.depth - 2
+        # The cell filter: the candidate this beat queues, and the decision.
+        cx, cy, cf = pos[self.C - 1]
+        push = None
+        if en and 0 <= cf < len(self.queued):
+            push = self.queued[cf].get((cx, cy))
+            if push is not None:
+                push = (push[0], cf, push[1], push[2], push[3])
+        c_row = cy - self.co
+        decision = self.decision
+        decided = decision is not None and (c_row > decision[2] or c_row >= self.last_row)
+        leave = decided and (not decision[3] or head_q.w_rdy)
+        take = queue.reg is not None and (decision is None or leave)
+        self.queue_peak = max(self.queue_peak,
+                              queue.level + (decision is not None) + head_q.level)
+        # Records.
+        read = out.reg if out.reg is not None and ready else None
+        write_footer = self.pending and self.outstanding == 0 and not w_valid and not frame_done
+        if self.band_counts:
+            self._bands(start, pos[self.S - 1][1] - self.desc, frame_done)
+
+        # -- clock edge -------------------------------------------------------------------------
+        # Engines: the columns of this cycle, then the start (its first column).
+        if en:
+            for k in range(n_engines):
+                if not self._bound(k):
+                    continue
+                if left[k]:
+                    left[k] -= 1
+                    if left[k] == 0:
+                        self.last_beat[k] = cycle
+                if bin_left[k]:
+                    bin_left[k] -= 1
+                    if bin_left[k] == 0:                # the bin's pulse, in this cycle
+                        self.bin_cycle[k] = cycle
+                if not self._bound(k):
+                    since = timing.engine_ready(self.last_beat[k], self.bin_cycle[k])
+                    self.free_at[k] = since + timing.engine_free(lanes, self.engine_lane[k])
+                    self.results.append(since + timing.engine_result(lanes, self.engine_lane[k]))
+        if start:
+            k, column = free[0], head_q.reg[4] - timing.START_OFFSET
+            self.engine_lane[k] = column % lanes
+            left[k] = timing.engine_beats(lanes, self.engine_lane[k]) - 1
+            if lanes > 1:
+                bin_left[k] = self.bin_at[head_q.reg[4] % lanes]
+        if w_valid:
+            self.results.popleft()
+        if en:
+            pos.appendleft(beat)
+        into_head = decided and decision[3]
+        got = queue.step(push is not None, push, take)
+        head_q.step(into_head, decision, start or drop)
+        if take:
+            self.decision = got
+        elif leave:
+            self.decision = None
+        # Records.
+        self.used += int(start or frame_done) - int(self.read_d)
+        self.read_d = read is not None
+        self.outstanding += int(start) - int(w_valid)
+        if frame_done:
+            self.pending = True
+        elif write_footer:
+            self.pending = False
+        out.step(w_valid or write_footer, write_footer, ready)
+
+        # -- stall: the pipeline's condition in the next cycle, on its next state ---------------
+        nxt = self._free_engines(cycle + 1)
+        engine_stall = self._head_at_start() and (
+            (not nxt and not all(self._bound(k) for k in range(n_engines)))
+            or (bool(nxt) and not room))
+        self.stall = engine_stall or (self.state == "Done" and not room)
+        return read
+
+    def _bands(self, start, sy, frame_done):
+        """``OrbTop._bands``: set :attr:`band_count` to the count given in this cycle (or None)
+        and step its registers."""
+        self.band_count = None
+        if self.closing:
+            self.band_count = self.band_starts
+            self.closed += 1
+            self.band_starts = 0
+            if self.closed == self.bands_n:
+                self.closing, self.closed, self.next_row = False, 0, self.rows
+        elif frame_done:
+            self.closing = True
+            self.band_starts += start
+        elif sy == self.next_row and self.closed < self.bands_n - 1:
+            self.band_count = self.band_starts
+            self.closed += 1
+            self.band_starts = int(start)
+            self.next_row += self.rows
+        else:
+            self.band_starts += start
+
+    def input(self, tvalid):
+        """The input's cycle, given ``s_axis.tvalid`` (with the next beat on ``tdata``):
+        return whether the beat was taken."""
+        stall, state, lanes = self.stall, self.state, self.lanes
+        w, h, x, y = self.w, self.h, self.x, self.y
+        tuser, tlast = self.beats[self.i][1:] if tvalid else (0, 0)
+        en_in, accept, done_in, beat_pos = False, False, False, None
+        if state == "Wait":
+            if self.held:
+                if not stall:
+                    en_in, beat_pos = True, (0, 0)
+            elif tvalid and not stall:
+                accept = True
+                if tuser:
+                    en_in, beat_pos = True, (0, 0)
+        elif state == "Frame":
+            if tvalid and not stall:
+                accept = True
+                if not tuser:
+                    en_in, beat_pos = True, (x, y)
+        elif state in ("Pad", "Flush"):
+            if not stall:
+                en_in, beat_pos = True, (x, y)
+        elif state == "Done":
+            done_in = not stall
+        self.en, self.frame_done = en_in, done_in
+        self.beat = (beat_pos[0], beat_pos[1], self.frame_index) if en_in else None
+
+        # -- clock edge -------------------------------------------------------------------------
+        if state == "Wait":
+            # A start-of-frame beat with tlast ends a one-pixel line (width >= 64): pad.
+            if self.held:
+                if not stall:
+                    self.held = False
+                    self.state, self.x, self.y = "Pad" if self.held_tlast else "Frame", lanes, 0
+            elif accept and tuser:
+                self.state, self.x, self.y = "Pad" if tlast else "Frame", lanes, 0
+        elif state == "Frame" and accept:
+            if tuser:
+                self.held, self.held_tlast, self.state = True, bool(tlast), "Pad"
+            else:
+                last_x = x == w - lanes
+                if last_x and y == h - 1:
+                    self.state, self.x, self.y, self.count = "Flush", 0, h, 0
+                else:
+                    if bool(tlast) != last_x:
+                        self.state = "Pad"
+                    self.x, self.y = (0, y + 1) if last_x else (x + lanes, y)
+        elif state == "Pad" and not stall:
+            if x == w - lanes and y == h - 1:
+                self.state, self.x, self.y, self.count = "Flush", 0, h, 0
+            else:
+                self.x, self.y = (0, y + 1) if x == w - lanes else (x + lanes, y)
+        elif state == "Flush" and not stall:
+            self.x, self.y = (0, y + 1) if x == w - lanes else (x + lanes, y)
+            self.count += 1
+            if self.count == self.flush:
+                self.state = "Done"
+        elif state == "Done" and done_in:
+            self.state, self.x, self.y = "Wait", 0, 0
+            self.frame_index += 1
+        if accept:
+            self.i += 1
+        return accept
+
+
 def simulate(beats, config, valid=None, ready=None, max_cycles=None):
     """Step the control of the core over a stream of input beats.
 
     Parameters
     ----------
     beats : list of (pixel, tuser, tlast)
-        The input stream (``video.beats_of`` makes the beats of a well-formed frame).
+        The input stream (``video.beats_of`` makes the beats of a well-formed frame). With
+        ``config.levels`` > 1 it must be well-formed frames of level 0's size, back to back
+        (the pyramid's resizers count pixels, so a broken frame breaks every level after it).
     config : OrbConfig
     valid, ready : callable (cycle -> bool), optional
         Input-valid and output-ready patterns (see :func:`duty`); always true by default.
@@ -347,238 +640,263 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
     Returns
     -------
     Timeline
+        With levels, ``outputs`` holds the level footers too (``tlast`` 0, so not footers) and
+        ``peaks`` level 0's core's and ``level<l>_queue``, the peak of each level's queue of
+        records for the merge.
+
+    Raises
+    ------
+    ValueError
+        If a pyramid's stream is not well-formed frames.
     """
-    if config.levels != 1:
-        # The core builds one level; a one-level count for a pyramid would be silently wrong.
-        raise ConfigError(f"the cycle model covers one level (the core builds one), "
-                          f"not levels={config.levels}")
     valid = valid or (lambda c: True)
     ready = ready or (lambda c: True)
-    t = pipeline_timing(config)
-    w, h = config.width, config.height
-    rows = config.band_rows
-    S = t["start_stage"]
-    C = t["candidate_stage"]
-    co = t["candidate_offset"]
-    desc = _DESC + t["start_rows"]
-    flush = t["flush"]
-    n_engines = config.engines
-    depth = config.output_queue_depth
-    last_row = h - config.border                      # first row that holds no candidate
-    # With P lanes a beat is P columns: positions are lane 0's column (x - x mod P), a capture
-    # lasts engine_beats(P, lane) beats, and the engine then waits for its bin, bin_at
-    # en-cycles after the start (by x mod P); at one lane the bin comes during the capture.
-    lanes = config.pixels_per_clock
-    bin_at = t["bin_at"]
-
-    def lane0(column):
-        return column - column % lanes
-
-    frames = [f for f in video.frames(beats, config) if f.complete]
-    # Per frame: the beat at the candidate stage that queues each kept candidate, with the
-    # keypoint's start beat, its band's last row and whether it survives the cell rule.
-    queued, band_peak = [], 0
-    for f in frames:
-        ky, kx, survive, _, peak = _keypoints(f.image, config)
-        band_peak = max(band_peak, peak)
-        queued.append({(lane0(int(xx) + co), int(yy) + co):
-                       ((lane0(int(xx) - timing.START_OFFSET), int(yy) + desc),
-                        int(yy) | (rows - 1), bool(s), int(xx))
-                       for yy, xx, s in zip(ky, kx, survive)})
-    frame_index = 0                                  # frame being received by the core
-
-    # -- state (all reset to zero, as the RTL's) ------------------------------------------------
-    state, x, y, count, held, held_tlast = "Wait", 0, 0, 0, False, False
-    depth_pos = max(S, C) + 1
-    pos = collections.deque([(0, 0, -1)] * depth_pos, maxlen=depth_pos)   # (x, y, frame)
-    queue, head_q = _BlockQueue(config.keypoint_queue_depth - 4), _HeadQueue()
-    decision = None                                  # (start, frame, band_last, survive)
-    queue_peak = 0
-    # Engines: beats still to copy (0: not copying), en-cycles until the bin (with lanes; 0:
-    # none awaited), the cycle of the last beat and the lane, cycle from which free, results.
-    left = [0] * n_engines
-    bin_left = [0] * n_engines
-    last_beat = [0] * n_engines
-    bin_cycle = [None] * n_engines
-    engine_lane = [0] * n_engines
-    free_at = [0] * n_engines
-    results = collections.deque()                    # cycles of the records to come, in order
-    out = _Fifo(depth)
-    used, read_d, outstanding, pending = 0, False, 0, False
-
-    # The input decides in cycle n what the pipeline does in cycle n + 1: the enable, the beat
-    # and frame_done are registers between them (``en``, ``beat``, ``frame_done``).
-    en, beat, frame_done = False, None, False
-
+    if config.levels > 1:
+        return _simulate_pyramid(beats, config, valid, ready, max_cycles)
+    core = _Core(beats, config)
     i, offering = 0, False
     inputs, outputs, stalls = [], [], []
-    limit = max_cycles or 8 * len(beats) + 100 * (config.band_depth + w) + 10000
-    n_footers = len(frames)
-    cycle = 0
-
-    def head_at_start():
-        sx, sy, sf = pos[S - 1]
-        hd = head_q.reg
-        return hd is not None and hd[0] == (sx, sy) and hd[1] == sf
-
-    def bound(k):
-        """The engine needs the stream to move on: it copies, or waits for its bin."""
-        return left[k] > 0 or bin_left[k] > 0
-
-    def free_engines(now):
-        return [k for k in range(n_engines) if not bound(k) and now >= free_at[k]]
-
-    footers = 0
+    limit = max_cycles or 8 * len(beats) + 100 * (config.band_depth + config.width) + 10000
+    n_footers = len(core.frames)
+    footers, cycle = 0, 0
     while footers < n_footers:
         if cycle >= limit:
             raise RuntimeError(f"the core made no progress in {limit} cycles")
-        # -- the pipeline, combinational ------------------------------------------------------------
-        match = head_at_start()
-        # The engines matter only to a keypoint at the start stage.
-        free = free_engines(cycle) if match else []
-        copying = match and all(bound(k) for k in range(n_engines))
-        start = en and match and bool(free)
-        drop = en and match and not free and copying
-        w_valid = bool(results) and results[0] == cycle
-        room = used <= depth - 2
-        # The cell filter: the candidate this beat queues, and the decision.
-        cx, cy, cf = pos[C - 1]
-        push = None
-        if en and 0 <= cf < len(queued):
-            push = queued[cf].get((cx, cy))
-            if push is not None:
-                push = (push[0], cf, push[1], push[2], push[3])
-        c_row = cy - co
-        decided = decision is not None and (c_row > decision[2] or c_row >= last_row)
-        leave = decided and (not decision[3] or head_q.w_rdy)
-        take = queue.reg is not None and (decision is None or leave)
-        queue_peak = max(queue_peak, queue.level + (decision is not None) + head_q.level)
-        # Records.
-        read = out.reg is not None and ready(cycle)
-        write_footer = pending and outstanding == 0 and not w_valid and not frame_done
-        if read:
-            outputs.append((cycle, out.reg))
-            footers += out.reg
-
-        # -- the pipeline, clock edge ----------------------------------------------------------------
-        # Engines: the columns of this cycle, then the start (its first column).
-        if en:
-            for k in range(n_engines):
-                if not bound(k):
-                    continue
-                if left[k]:
-                    left[k] -= 1
-                    if left[k] == 0:
-                        last_beat[k] = cycle
-                if bin_left[k]:
-                    bin_left[k] -= 1
-                    if bin_left[k] == 0:                # the bin's pulse, in this cycle
-                        bin_cycle[k] = cycle
-                if not bound(k):
-                    since = timing.engine_ready(last_beat[k], bin_cycle[k])
-                    free_at[k] = since + timing.engine_free(lanes, engine_lane[k])
-                    results.append(since + timing.engine_result(lanes, engine_lane[k]))
-        if start:
-            k, column = free[0], head_q.reg[4] - timing.START_OFFSET
-            engine_lane[k] = column % lanes
-            left[k] = timing.engine_beats(lanes, engine_lane[k]) - 1
-            if lanes > 1:
-                bin_left[k] = bin_at[head_q.reg[4] % lanes]
-        if w_valid:
-            results.popleft()
-        if en:
-            pos.appendleft(beat)
-        into_head = decided and decision[3]
-        got = queue.step(push is not None, push, take)
-        head_q.step(into_head, decision, start or drop)
-        if take:
-            decision = got
-        elif leave:
-            decision = None
-        # Records.
-        used += int(start or frame_done) - int(read_d)
-        read_d = read
-        outstanding += int(start) - int(w_valid)
-        if frame_done:
-            pending = True
-        elif write_footer:
-            pending = False
-        out.step(w_valid or write_footer, write_footer, ready(cycle))
-
-        # -- stall: the pipeline's condition in the next cycle, on its next state ---------------
-        nxt = free_engines(cycle + 1)
-        engine_stall = head_at_start() and ((not nxt and not all(bound(k) for k in range(n_engines)))
-                                            or (bool(nxt) and not room))
-        stall = engine_stall or (state == "Done" and not room)
-
-        # -- the input, combinational -----------------------------------------------------------------
+        read = core.output(cycle, ready(cycle))
+        if read is not None:
+            outputs.append((cycle, read))
+            footers += read
+        # The source holds one beat at a time, from valid(cycle) until it is taken.
         if not offering and i < len(beats) and valid(cycle):
             offering = True
-        pixel, tuser, tlast = beats[i] if offering else (0, 0, 0)
-        en_in, accept, done_in, beat_pos = False, False, False, None
-        if state == "Wait":
-            if held:
-                if not stall:
-                    en_in, beat_pos = True, (0, 0)
-            elif offering and not stall:
-                accept = True
-                if tuser:
-                    en_in, beat_pos = True, (0, 0)
-        elif state == "Frame":
-            if offering and not stall:
-                accept = True
-                if not tuser:
-                    en_in, beat_pos = True, (x, y)
-        elif state in ("Pad", "Flush"):
-            if not stall:
-                en_in, beat_pos = True, (x, y)
-        elif state == "Done":
-            done_in = not stall
-
-        if offering and not accept:
-            stalls.append(cycle)
-        if accept:
+        if core.input(offering):
             inputs.append(cycle)
-        en, frame_done = en_in, done_in
-        beat = (beat_pos[0], beat_pos[1], frame_index) if en_in else None
-
-        # -- the input, clock edge ----------------------------------------------------------------------
-        if state == "Wait":
-            # A start-of-frame beat with tlast ends a one-pixel line (width >= 64): pad.
-            if held:
-                if not stall:
-                    held, state, x, y = False, "Pad" if held_tlast else "Frame", lanes, 0
-            elif accept and tuser:
-                state, x, y = "Pad" if tlast else "Frame", lanes, 0
-        elif state == "Frame" and accept:
-            if tuser:
-                held, held_tlast, state = True, bool(tlast), "Pad"
-            else:
-                last_x = x == w - lanes
-                if last_x and y == h - 1:
-                    state, x, y, count = "Flush", 0, h, 0
-                elif bool(tlast) != last_x:
-                    state = "Pad"
-                    x, y = (0, y + 1) if last_x else (x + lanes, y)
-                else:
-                    x, y = (0, y + 1) if last_x else (x + lanes, y)
-        elif state == "Pad" and not stall:
-            if x == w - lanes and y == h - 1:
-                state, x, y, count = "Flush", 0, h, 0
-            else:
-                x, y = (0, y + 1) if x == w - lanes else (x + lanes, y)
-        elif state == "Flush" and not stall:
-            x, y = (0, y + 1) if x == w - lanes else (x + lanes, y)
-            count += 1
-            if count == flush:
-                state = "Done"
-        elif state == "Done" and done_in:
-            state, x, y = "Wait", 0, 0
-            frame_index += 1
-        if accept:
             i += 1
             offering = False
+        elif offering:
+            stalls.append(cycle)
         cycle += 1
+    return Timeline(inputs, outputs, stalls, core.peaks, outputs[-1][0] + 1 if outputs else 0)
 
-    peaks = {"output_queue": out.peak, "band_records": band_peak, "keypoint_queue": queue_peak}
+
+# -- the pyramid (hw/pyramid.py) ------------------------------------------------------------------
+
+def _merge_schedule(config):
+    """The levels of the merge's table of bands (``hw/merge.py``'s ``schedule``): one entry per
+    band of every level, sorted by (release row, level, band)."""
+    entries = []
+    for lv in range(config.levels):
+        lc = config.level_config(lv)
+        release = pipeline.release_rows(config, lv, list(range(0, lc.height, lc.band_rows)))
+        entries += [(int(r), lv, b) for b, r in enumerate(release)]
+    return [lv for _, lv, _ in sorted(entries)]
+
+
+def _resize_plan(src, dst):
+    """One axis of the resizer's tap table (``hw/resize.py``'s ``axis_plan``): the first
+    trigger's position and, per destination index, ``(step, virtual, last)``."""
+    i0 = resize.taps(src, dst)[0]
+    t = [int(i) + 1 for i in i0]
+    length = src + (t[-1] == src)       # positions per line, the virtual one included
+    steps = [length - t[-1] + t[0]] + [b - a for a, b in zip(t, t[1:])]
+    return t[0], [(s, tt == src, d == dst - 1) for d, (s, tt) in enumerate(zip(steps, t))]
+
+
+class _Resize:
+    """``hw/resize.py``'s ``Resize``: its flow control and the cycles of its outputs.
+
+    ``i.ready`` comes from registers (:attr:`i_ready`): low in the two cycles after reset, at
+    a virtual position and without room for one more output, counting those in flight; an
+    output leaves the pipeline ``PIPELINE`` cycles after the step that completes it, into a
+    ``SyncFIFOBuffered`` of ``QUEUE_DEPTH`` beats.
+    """
+
+    PIPELINE = 11
+    QUEUE_DEPTH = 16
+    _ZERO = (0, False, False)           # a table entry at power-up: (step, virtual, last)
+
+    def __init__(self, config, level):
+        (sw, sh), (dw, dh) = config.level_sizes[level - 1], config.level_sizes[level]
+        col_first, self.cols = _resize_plan(sw, dw)
+        row_first, self.rows = _resize_plan(sh, dh)
+        cols, rows = self.cols, self.rows
+        # The column entries of this trigger and the next, the table's output register and
+        # its read port: a queue of four, filled in the two cycles after reset.
+        self.cur, self.nxt = cols[0], cols[1 % dw]
+        self.col_q = self.col_data = self._ZERO
+        self.col_ptr, self.k = 2 % dw, col_first
+        self.rcur, self.row_data, self.rnext = rows[0], self._ZERO, self._ZERO
+        self.row_ptr, self.kr = 1 % dh, row_first
+        self.warm, self.occupancy, self.room = 0, 0, False
+        self.tags = collections.deque([False] * self.PIPELINE, maxlen=self.PIPELINE)
+        self.queue = _Fifo(self.QUEUE_DEPTH)
+
+    def _virtual(self):
+        return ((self.k == 0 and self.cur[1]) or (self.kr == 0 and self.rcur[1]))
+
+    @property
+    def i_ready(self):
+        return self.warm == 2 and self.room and not self._virtual()
+
+    @property
+    def o_valid(self):
+        return self.queue.reg is not None
+
+    def step(self, i_valid, o_ready):
+        """One clock edge, given ``i.valid`` and ``o.ready``."""
+        col_trigger, row_trigger = self.k == 0, self.kr == 0
+        primed = self.warm == 2
+        step = primed and self.room and (self._virtual() or i_valid)
+        trigger = step and col_trigger
+        produce = trigger and row_trigger
+        consume = self.o_valid and o_ready
+        # The room of the next cycle from this cycle's count: one output more a cycle at most.
+        self.room = self.occupancy < self.QUEUE_DEPTH - 1
+        self.occupancy += int(produce) - int(consume)
+        self.warm = min(2, self.warm + 1)
+        cur, col_q = self.cur, self.col_q
+        if trigger or not primed:
+            self.col_q, self.col_data = self.col_data, self.cols[self.col_ptr]
+            self.col_ptr = (self.col_ptr + 1) % len(self.cols)
+        if step:
+            if col_trigger:
+                self.cur, self.nxt, self.k = self.nxt, col_q, self.nxt[0] - 1
+            else:
+                self.k -= 1
+        rnext = self.rnext
+        self.rnext, self.row_data = self.row_data, self.rows[self.row_ptr]
+        if trigger and cur[2]:                  # the end of a source line
+            if row_trigger:
+                self.rcur, self.kr = rnext, rnext[0] - 1
+                self.row_ptr = (self.row_ptr + 1) % len(self.rows)
+            else:
+                self.kr -= 1
+        self.queue.step(self.tags[-1], True, o_ready)
+        self.tags.appendleft(produce)
+
+
+class _Merge:
+    """``hw/merge.py``'s ``Merge``: its FSM and output register, one clock cycle a step.
+
+    In state ``bands`` each table entry takes a cycle to load its count (once that level's
+    count queue has one), a cycle per record (while the output register can load) and a cycle
+    to move on once its count is spent; then a level footer per level (``footers``) and the
+    footer (``total``), each a cycle at least.
+    """
+
+    def __init__(self, config):
+        self.order = _merge_schedule(config)
+        self.levels = config.levels
+        self.state, self.index, self.loaded, self.left = "bands", 0, False, 0
+        self.o_valid, self.o_last = False, False
+
+    def step(self, ready, records, counts):
+        """One clock edge, given ``m_axis.tready`` and the head of each level's record queue
+        (True for its footer, False for a record, None when empty) and count queue.
+
+        Returns
+        -------
+        out : bool or None
+            The beat leaving on ``m_axis``: its ``tlast`` (None if none).
+        rec_ready, cnt_ready : list of bool
+            The ``tready`` of each level's record queue and the ``ready`` of its count queue.
+        """
+        levels = self.levels
+        rec_ready, cnt_ready = [False] * levels, [False] * levels
+        out = self.o_last if self.o_valid and ready else None
+        take = not self.o_valid or ready
+        if ready:
+            self.o_valid = False
+        if self.state == "bands":
+            lv = self.order[self.index]
+            if not self.loaded:
+                cnt_ready[lv] = True
+                if counts[lv] is not None:
+                    self.left, self.loaded = counts[lv], True
+            elif self.left == 0:
+                self.loaded = False
+                self.index += 1
+                if self.index == len(self.order):
+                    self.index, self.state = 0, "footers"
+            else:
+                rec_ready[lv] = take
+                if records[lv] is not None and take:
+                    # A count is that of the band's records, all of them before the footer.
+                    assert not records[lv], "a level's footer inside its band's records"
+                    self.o_valid, self.o_last = True, False
+                    self.left -= 1
+        elif self.state == "footers":
+            lv = self.index
+            rec_ready[lv] = take
+            if records[lv] is not None and take:
+                assert records[lv], "a level's record after its last band"
+                self.o_valid, self.o_last = True, False
+                self.index += 1
+                if self.index == levels:
+                    self.index, self.state = 0, "total"
+        elif take:
+            self.o_valid, self.o_last = True, True
+            self.state = "bands"
+        return out, rec_ready, cnt_ready
+
+
+def _simulate_pyramid(beats, config, valid, ready, max_cycles):
+    """:func:`simulate` of ``hw/pyramid.py``: every level's core, the resizers, the queues and
+    the merge, composed cycle by cycle as the RTL wires them."""
+    levels = config.levels
+    lc0 = config.level_config(0)
+    found = video.frames(beats, lc0)
+    w, h = config.width, config.height
+    if (any(not f.complete or f.errors for f in found)
+            or len(beats) != len(found) * w * h):
+        raise ValueError(f"a pyramid's cycles are modelled for well-formed {w}x{h} frames "
+                         f"only (the resizers count pixels)")
+    images = [resize.pyramid(f.image, config) for f in found]
+    cores = [_Core([b for im in images for b in video.beats_of(im[lv])],
+                   config.level_config(lv), band_counts=True) for lv in range(levels)]
+    resizers = [None] + [_Resize(config, lv) for lv in range(1, levels)]
+    queues = [_Fifo(config.level_queue_depth) for _ in range(levels)]
+    counts = [_Fifo(2 * c.bands_n + 2) for c in cores]
+    merge = _Merge(config)
+    i, offering = 0, False
+    inputs, outputs, stalls = [], [], []
+    limit = max_cycles or (8 * len(beats) + 100 * (lc0.band_depth + w) * levels + 10000)
+    footers, cycle = 0, 0
+    while footers < len(found):
+        if cycle >= limit:
+            raise RuntimeError(f"the pyramid made no progress in {limit} cycles")
+        out, rec_ready, cnt_ready = merge.step(ready(cycle), [q.reg for q in queues],
+                                               [c.reg for c in counts])
+        if out is not None:
+            outputs.append((cycle, out))
+            footers += out
+        # Every ready is a register or comes from registers: the queues', each core's once its
+        # pipeline has run, the resizers'.
+        records = [core.output(cycle, q.w_rdy) for core, q in zip(cores, queues)]
+        if not offering and i < len(beats) and valid(cycle):
+            offering = True
+        src_valid = [offering] + [r.o_valid for r in resizers[1:]]
+        next_ready = [r.i_ready for r in resizers[1:]] + [True]
+        tready = [core.tready for core in cores]
+        # A level's beat goes to its core and the next resizer together, when both are ready.
+        for lv in range(levels):
+            core_valid = src_valid[lv] and next_ready[lv]
+            taken = cores[lv].input(core_valid)
+            assert taken == (src_valid[lv] and tready[lv] and next_ready[lv])
+            if lv == 0:
+                if taken:
+                    inputs.append(cycle)
+                    i += 1
+                    offering = False
+                elif offering:
+                    stalls.append(cycle)
+            else:
+                resizers[lv].step(src_valid[lv - 1] and tready[lv - 1],
+                                  tready[lv] and next_ready[lv])
+        for lv in range(levels):
+            queues[lv].step(records[lv] is not None, records[lv], rec_ready[lv])
+            counts[lv].step(cores[lv].band_count is not None, cores[lv].band_count,
+                            cnt_ready[lv])
+        cycle += 1
+    peaks = {**cores[0].peaks, **{f"level{lv}_queue": q.peak for lv, q in enumerate(queues)}}
     return Timeline(inputs, outputs, stalls, peaks, outputs[-1][0] + 1 if outputs else 0)

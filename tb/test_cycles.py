@@ -170,9 +170,232 @@ def test_component_latencies_are_the_models():
         Fragment.get(cordic, None)      # elaborated, so Amaranth does not warn it unused
 
 
-def test_cycle_model_refuses_a_pyramid():
-    from orbacc.model import ConfigError
+# -- the pyramid ----------------------------------------------------------------------------------
 
+def test_fifo_is_sync_fifo_buffered():
+    """``cycles._Fifo`` against ``SyncFIFOBuffered`` on random writes and reads: the same
+    ``w_rdy``, ``r_rdy``, head and level on every cycle (the level queues, the count queues,
+    the resizer's queue and the core's output queue are all of them)."""
+    from amaranth.lib.fifo import SyncFIFOBuffered
+
+    for depth, seed in ((2, 1), (3, 2), (16, 3)):
+        dut = SyncFIFOBuffered(width=8, depth=depth)
+        model = cycles._Fifo(depth)
+        rng = np.random.default_rng(seed)
+
+        async def bench(ctx):
+            for n in range(1500):
+                # Phases of mostly writing and mostly reading, so that it fills and empties.
+                bias = 0.8 if (n // 100) % 2 == 0 else 0.2
+                w_en, r_en = bool(rng.random() < bias), bool(rng.random() < 1 - bias)
+                ctx.set(dut.w_en, w_en)
+                ctx.set(dut.w_data, n & 0xFF)
+                ctx.set(dut.r_en, r_en)
+                await ctx.delay(1e-9)
+                head = ctx.get(dut.r_data) if ctx.get(dut.r_rdy) else None
+                assert (ctx.get(dut.w_rdy), head, ctx.get(dut.level)) == \
+                    (model.w_rdy, model.reg, model.level), (depth, n)
+                model.step(w_en, n & 0xFF, r_en)
+                await ctx.tick()
+
+        simulate(dut, bench)
+
+
+def _resize_config(name):
+    return {"64x64": OrbConfig(**BASE, levels=3),
+            "copy": OrbConfig(**BASE, levels=2, scale_factor=1.001),
+            "odd": OrbConfig(**{**BASE, "width": 72, "height": 66, "levels": 3})}[name]
+
+
+@pytest.mark.parametrize("name,level,p_valid,p_ready", [
+    ("64x64", 1, 1.0, 1.0), ("64x64", 2, 0.8, 0.3), ("copy", 1, 0.9, 0.6), ("odd", 2, 0.7, 0.9)])
+def test_resize_model_is_the_rtl(name, level, p_valid, p_ready):
+    """``cycles._Resize`` against ``hw/resize.py``: the same ``i.ready`` and ``o.valid`` on
+    every cycle of two frames with random gaps and back-pressure (the copy at scale 1.001 has
+    a virtual position after every line and a virtual row after every frame)."""
+    from orbacc.hw.resize import Resize
+
+    config = _resize_config(name)
+    dut, model = Resize(config, level), cycles._Resize(config, level)
+    sw, sh = config.level_sizes[level - 1]
+    if name == "copy":
+        assert model.cols[-1][1] and model.rows[-1][1]
+    pixels = 2 * sw * sh
+    rng = np.random.default_rng(level)
+
+    async def bench(ctx):
+        taken = outputs = n = 0
+        while outputs < 2 * np.prod(config.level_sizes[level]):
+            i_valid = taken < pixels and bool(rng.random() < p_valid)
+            o_ready = bool(rng.random() < p_ready)
+            ctx.set(dut.i.valid, i_valid)
+            ctx.set(dut.i.payload, n & 0xFF)
+            ctx.set(dut.o.ready, o_ready)
+            await ctx.delay(1e-9)
+            assert (ctx.get(dut.i.ready), ctx.get(dut.o.valid)) == \
+                (model.i_ready, model.o_valid), n
+            taken += i_valid and model.i_ready
+            outputs += o_ready and model.o_valid
+            model.step(i_valid, o_ready)
+            await ctx.tick()
+            n += 1
+
+    simulate(dut, bench)
+
+
+def test_merge_model_is_the_rtl():
+    """``cycles._Merge`` against ``hw/merge.py`` on random counts, records and footers of
+    three levels, with random gaps on every input and back-pressure: the same readies and the
+    same output beat on every cycle."""
+    from orbacc.hw.merge import Merge
+
+    config = OrbConfig(**BASE, levels=3)
+    dut, model = Merge(config), cycles._Merge(config)
+    rng = np.random.default_rng(4)
+    order = cycles._merge_schedule(config)
+    frames = 6
+    streams = [[] for _ in range(3)]
+    counts = [[] for _ in range(3)]
+    for _ in range(frames):
+        for lv in order:
+            n = int(rng.choice([0, 0, 1, 2, 3]))
+            counts[lv].append(n)
+            streams[lv] += [False] * n
+        for lv in range(3):
+            streams[lv].append(True)
+
+    async def bench(ctx):
+        pos, cpos = [0] * 3, [0] * 3
+        footers = cycle = 0
+        while footers < frames:
+            recs, cnts = [], []
+            for lv in range(3):
+                live = pos[lv] < len(streams[lv]) and rng.random() < 0.7
+                recs.append(streams[lv][pos[lv]] if live else None)
+                ctx.set(dut.records[lv].tvalid, live)
+                ctx.set(dut.records[lv].tlast, bool(live and recs[-1]))
+                live = cpos[lv] < len(counts[lv]) and rng.random() < 0.5
+                cnts.append(counts[lv][cpos[lv]] if live else None)
+                ctx.set(dut.bands[lv].valid, live)
+                ctx.set(dut.bands[lv].payload, cnts[-1] or 0)
+            ready = bool(rng.random() < 0.6)
+            ctx.set(dut.m_axis.tready, ready)
+            await ctx.delay(1e-9)
+            out, rec_ready, cnt_ready = model.step(ready, recs, cnts)
+            rtl_out = bool(ctx.get(dut.m_axis.tlast)) if ready and ctx.get(dut.m_axis.tvalid) \
+                else None
+            assert rtl_out == out, cycle
+            assert [bool(ctx.get(r.tready)) for r in dut.records] == rec_ready, cycle
+            assert [bool(ctx.get(b.ready)) for b in dut.bands] == cnt_ready, cycle
+            for lv in range(3):
+                pos[lv] += recs[lv] is not None and rec_ready[lv]
+                cpos[lv] += cnts[lv] is not None and cnt_ready[lv]
+            footers += bool(out)
+            await ctx.tick()
+            cycle += 1
+
+    simulate(dut, bench)
+
+
+def test_pyramid_tables_are_the_hardwares():
+    """The merge's table and the resizer's tap plans, as the model rebuilds them without
+    ``orbacc.hw``, equal the hardware's."""
+    from orbacc.hw.merge import schedule
+    from orbacc.hw.resize import axis_plan
+
+    for changes in (dict(width=640, height=480, levels=4), dict(width=333, height=251,
+                    levels=5, cell_size=0), dict(width=64, height=64, levels=2,
+                    scale_factor=1.001, border=21)):
+        config = OrbConfig(**changes)
+        assert cycles._merge_schedule(config) == schedule(config)
+        for a, b in zip(config.level_sizes, config.level_sizes[1:]):
+            for src, dst in zip(a, b):
+                first, plan = axis_plan(src, dst)
+                assert cycles._resize_plan(src, dst) == \
+                    (first, [(e["step"], bool(e["virtual"]), bool(e["last"])) for e in plan])
+
+
+def pyramid_timeline(config, beats, footers, valid, ready, monkeypatch):
+    """:func:`rtl_timeline` of the pyramid, with the peak level of each level's record queue
+    (read every cycle from the queues ``hw/pyramid.py`` makes: a record queue, then a count
+    queue, per level)."""
+    from amaranth.lib.fifo import SyncFIFOBuffered
+
+    import orbacc.hw.pyramid
+
+    made = []
+
+    class Probed(SyncFIFOBuffered):
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            made.append(self)
+
+    monkeypatch.setattr(orbacc.hw.pyramid, "SyncFIFOBuffered", Probed)
+    dut = OrbTop(config)
+    got, peaks = {}, [0] * config.levels
+
+    def before(ctx, i):
+        for lv in range(config.levels):
+            peaks[lv] = max(peaks[lv], ctx.get(made[2 * lv].level))
+
+    async def bench(ctx):
+        await drive(ctx, dut, beats, footers, valid, ready, before=before, timeline=got)
+        status = ctx.get(dut.status)
+        got["peaks"] = {name: int(getattr(status, "peak_" + name)) for name in
+                        ("keypoint_queue", "band_records", "output_queue")}
+
+    simulate(dut, bench)
+    assert len(made) == 2 * config.levels
+    got["peaks"].update({f"level{lv}_queue": p for lv, p in enumerate(peaks)})
+    return got["inputs"], got["outputs"], got["stalls"], got["peaks"]
+
+
+def _odd_frame():
+    import skimage.data
+
+    rng = np.random.default_rng(5)
+    img = skimage.data.astronaut()[..., 1][80:146, 200:272].copy()
+    img[::9, ::7] = rng.integers(0, 256, img[::9, ::7].shape)
+    return img
+
+
+# amaranth.sim runs a pyramid of 64 x 64 at 100-300 cycles/s (every level's core); the default
+# suite keeps two cases, about 3 minutes on two cores.
+@pytest.mark.parametrize("frames,changes,valid_duty,ready_duty", [
+    # Three levels of one-row bands, two engines that drop and stall each level's input: the
+    # level cores' tvalid falls while the resizer after them is full; gaps and back-pressure.
+    (["noise"], {"levels": 3, "cell_size": 0, "engines": 2,
+                 **{k: DENSE[k] for k in ("threshold_low", "threshold_high")}}, 0.9, 0.1),
+    # Two levels, back to back (the merge's footers, then the next frame's bands).
+    (["camera", "astronaut"], {"levels": 2}, 1.0, 1.0),
+    pytest.param(["camera", "astronaut"], {"levels": 3}, 0.7, 0.3, marks=pytest.mark.slow),
+    pytest.param(["noise"], {"levels": 2, "engines": 2, **DENSE}, 0.8, 0.02,
+                 marks=pytest.mark.slow),
+    # A copy (scale 1.001): virtual positions after every line and frame of level 1.
+    pytest.param(["camera", "noise"], {"levels": 2, "scale_factor": 1.001}, 0.8, 0.5,
+                 marks=pytest.mark.slow),
+    # 72 x 66, 60 x 55, 50 x 46: sizes that neither the cells nor the bands divide.
+    pytest.param(["odd"], {"levels": 3, "width": 72, "height": 66}, 0.6, 0.5,
+                 marks=pytest.mark.slow),
+], ids=["3-levels-rows-drops-both", "2-levels-free", "3-levels-both", "2-levels-dense-full",
+        "copy-virtual", "odd-sizes"])
+def test_pyramid_cycles_match_rtl(frames, changes, valid_duty, ready_duty, monkeypatch):
+    """The pyramid's timeline (every level's core, the resizers, the level queues and the
+    merge) equal to the RTL's on every cycle, level footers among the outputs."""
+    config = OrbConfig(**{**BASE, **changes})
+    images = {**FRAMES, "odd": _odd_frame()}
+    beats = [b for name in frames for b in video.beats_of(images[name])]
+    valid, ready = cycles.duty(valid_duty, 11), cycles.duty(ready_duty, 12)
+    model = cycles.simulate(beats, config, valid, ready)
+    # Each frame: its records, a level footer per level (tlast 0), the footer.
+    assert sum(last for _, last in model.outputs) == len(frames)
+    assert (model.inputs, model.outputs, model.stalls, model.peaks) == \
+        pyramid_timeline(config, beats, len(frames), valid, ready, monkeypatch)
+
+
+def test_pyramid_model_refuses_a_broken_frame():
     config = OrbConfig(**BASE, levels=2)
-    with pytest.raises(ConfigError, match=r"^the cycle model covers one level .*levels=2$"):
-        cycles.simulate(video.beats_of(FRAMES["flat"]), config)
+    beats = video.beats_of(FRAMES["flat"])
+    with pytest.raises(ValueError, match=r"^a pyramid's cycles are modelled for well-formed "
+                                         r"64x64 frames only \(the resizers count pixels\)$"):
+        cycles.simulate(beats[:100] + beats, config)
