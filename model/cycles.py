@@ -43,10 +43,28 @@ The control it reproduces (``hw/video.py``, ``hw/cells.py``, ``hw/records.py``, 
   beats read one cycle late, and a start or frame end may come in the next cycle only while
   ``used <= depth - 2`` (the pipeline, or ``frame_done``, waits otherwise). A frame's footer
   is written once none of its started keypoints has a record to come.
+
+A pyramid (``config.levels`` > 1, ``hw/pyramid.py``) is that core once per level, composed
+cycle by cycle as the RTL wires them; every ready in it comes from registers, so each cycle
+takes the readies first and then the transfers:
+
+* A level's beat moves only into both of its sinks at once, its core and the next level's
+  resizer (``hw/resize.py``): the core's ``tvalid`` is the beat's valid and the resizer's
+  ready, so it can fall without a transfer. The resizer's ready is low in the two cycles
+  after reset, at its virtual positions, and while its outputs in flight and queued fill its
+  16-beat queue; an output comes 11 cycles after the step that completes it into that queue
+  (visible two cycles later: 13).
+* Each core's records and band counts (``OrbTop._bands``: a band's count in the cycle its
+  start stage reaches the next band's first row, the bottom bands' one a cycle after
+  ``frame_done``) wait in ``SyncFIFOBuffered`` queues for the merge (``hw/merge.py``), which
+  walks its table of bands: a cycle to load a band's count once its queue has one, a record a
+  cycle while its output register can load, a cycle to move on; then a level footer per
+  level and the footer, a cycle each at least.
 """
 
 import collections
 import dataclasses
+import re
 
 import numpy as np
 
@@ -59,6 +77,8 @@ __all__ = ["Duty", "Sequence", "duty", "pattern_from_dict", "pattern_dict", "Tim
            "first_difference"]
 
 _DESC = 21
+#: The peak of a pyramid level's queue of records in :attr:`Timeline.peaks`.
+_LEVEL_QUEUE = re.compile(r"^level[0-9]+_queue$")
 
 
 class Duty:
@@ -143,12 +163,14 @@ class Timeline:
     inputs : list of int
         Cycle of every accepted input beat (pixels and dropped beats), in order.
     outputs : list of (int, bool)
-        Cycle of every output beat and whether it is a footer.
+        Cycle of every output beat and whether it is a footer (``tlast``; a pyramid's level
+        footers, ``tlast`` 0, are not).
     stalls : list of int
         Cycles in which a beat was offered and not accepted.
     peaks : dict
-        Peak occupancies: ``event_queue``, ``output_queue``, ``band_records`` (most records in
-        one band), ``keypoint_queue``.
+        Peak occupancies: ``output_queue``, ``band_records`` (most records in one band),
+        ``keypoint_queue`` (of level 0's core in a pyramid, as the ``status`` port gives them),
+        and in a pyramid ``level<l>_queue``, each level's queue of records for the merge.
     cycles : int
         Cycles until the last footer has left (its cycle + 1).
     simulation : dict or None
@@ -182,8 +204,11 @@ def first_difference(want, got):
             k = next((k for k, (x, y) in enumerate(zip(a, b)) if x != y), min(len(a), len(b)))
             return (f"{name} differ at entry {k} of {len(a)} (model) / {len(b)} (RTL): "
                     f"model {a[k] if k < len(a) else 'none'}, RTL {b[k] if k < len(b) else 'none'}")
-    if want.peaks != got.peaks:
-        return f"peaks differ: model {want.peaks}, RTL {got.peaks}"
+    # The RTL's status port gives level 0's peaks alone: a pyramid's level queues, which the
+    # model reports too, have no port to be compared with.
+    shown = {k: v for k, v in want.peaks.items() if k in got.peaks or not _LEVEL_QUEUE.match(k)}
+    if shown != got.peaks:
+        return f"peaks differ: model {shown}, RTL {got.peaks}"
     if want.cycles != got.cycles:
         return f"cycles differ: model {want.cycles}, RTL {got.cycles}"
     return None
