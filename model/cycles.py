@@ -233,6 +233,8 @@ class _Fifo:
 
     def step(self, w_en, data, r_en):
         """One clock edge; return the value read (or None)."""
+        if not w_en and self.reg is None and not self.inner:
+            return None                                 # empty and staying so
         do_write = w_en and self.w_rdy
         read = self.reg if (r_en and self.reg is not None) else None
         if self.inner and (self.reg is None or r_en):
@@ -553,10 +555,11 @@ class _Core:
         out.step(w_valid or write_footer, write_footer, ready)
 
         # -- stall: the pipeline's condition in the next cycle, on its next state ---------------
-        nxt = self._free_engines(cycle + 1)
-        engine_stall = self._head_at_start() and (
-            (not nxt and not all(self._bound(k) for k in range(n_engines)))
-            or (bool(nxt) and not room))
+        engine_stall = False
+        if self._head_at_start():
+            nxt = self._free_engines(cycle + 1)
+            engine_stall = ((not nxt and not all(self._bound(k) for k in range(n_engines)))
+                            or (bool(nxt) and not room))
         self.stall = engine_stall or (self.state == "Done" and not room)
         return read
 

@@ -29,8 +29,10 @@ def manifest(config, text, *, top=TOP_NAME):
     the top is module ``top``. :func:`orbacc.sim.generate.ip.write_ip` adds the IP folder's entries.
 
     With more than one level, ``pipeline`` describes level 0's core and ``pyramid`` the levels;
-    the cycle counts of a pyramid are not modelled (``orbacc.model.cycles`` covers one level), so
-    ``pipeline`` gives level 0's alone and says so."""
+    ``pipeline``'s cycle counts are level 0's core's alone, and says so: a pyramid's come from
+    simulating its frames with ``orbacc.model.cycles`` (``orbacc cycles``), which takes tens of
+    seconds at 640 x 480, too long for a manifest (the resized levels' flushes and virtual
+    positions can lengthen the frame, and the last level's footer comes later)."""
     levels, full = config.levels, config
     pyramid = None
     if levels > 1:
@@ -40,8 +42,10 @@ def manifest(config, text, *, top=TOP_NAME):
                    "output": "the records of every level in the model's order of bands "
                              "(orbacc.model.pipeline), then one level footer per level "
                              f"(tlast 0, bit {records.LEVEL_FOOTER_BIT} set), then the footer",
-                   "cycles_note": "pipeline gives level 0's core alone: the cycles of a "
-                                  "pyramid are not modelled"}
+                   "cycles_note": "pipeline's cycle counts are level 0's core alone; the "
+                                  "pyramid's (its frame period and footer latency, which can "
+                                  "be longer) are those of orbacc cycles, which simulates "
+                                  "the frames"}
         config = config.level_config(0)
     t = timing(config)
     out = {
