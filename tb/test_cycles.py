@@ -1,5 +1,6 @@
 """``orbacc.model.cycles`` against the RTL in amaranth.sim: the same cycle for every accepted
-input beat, every output beat and every stall."""
+input beat, every output beat and every stall, for one level and for a pyramid (whose parts,
+the queues, the resizer and the merge, are also held to their RTL alone)."""
 
 import numpy as np
 import pytest
