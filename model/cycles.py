@@ -69,7 +69,6 @@ import re
 import numpy as np
 
 from . import cells, engine, fast, nms, pipeline, resize, timing, video
-from .config import ConfigError
 from .gaussian import blur
 
 __all__ = ["Duty", "Sequence", "duty", "pattern_from_dict", "pattern_dict", "Timeline",
