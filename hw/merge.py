@@ -31,27 +31,8 @@ from .video import axis_signature
 __all__ = ["schedule", "Merge"]
 
 
-def schedule(config):
-    """The levels of the model's order of bands: one entry per band of every level, sorted
-    by (release row, level, band).
-
-    Parameters
-    ----------
-    config : OrbConfig
-        A configuration of at least two levels.
-
-    Returns
-    -------
-    list of int
-        The level of each band, in output order (the bands of one level in their order).
-    """
-    entries = []
-    for lv in range(config.levels):
-        lc = config.level_config(lv)
-        first = list(range(0, lc.height, lc.band_rows))
-        release = pipeline.release_rows(config, lv, first)
-        entries += [(int(r), lv, b) for b, r in enumerate(release)]
-    return [lv for _, lv, _ in sorted(entries)]
+#: The levels of the model's order of bands (``orbacc.model.pipeline.band_schedule``).
+schedule = pipeline.band_schedule
 
 
 class Merge(wiring.Component):

@@ -30,6 +30,9 @@ from orbacc.model.config import PIXEL_BITS, OrbConfig
 
 __all__ = ["axis_plan", "Resize"]
 
+#: The tap table of one axis (``orbacc.model.resize.axis_plan``: the cycle model walks it too).
+axis_plan = model.axis_plan
+
 #: Bits of a weight: ``w1`` is in 0..255, ``w0 = 2**WEIGHT_BITS - w1``.
 WEIGHT_BITS = model.WEIGHT_BITS
 #: Bits of a horizontal sum (at most ``255 * 256``).
@@ -38,53 +41,6 @@ ROW_BITS = PIXEL_BITS + WEIGHT_BITS
 SUM_BITS = PIXEL_BITS + 2 * WEIGHT_BITS
 #: The rounding constant of the vertical sum, half of the output's unit.
 ROUND = 1 << (2 * WEIGHT_BITS - 1)
-
-
-def axis_plan(src, dst, axis="width"):
-    """The tap table of one axis as the hardware walks it: one entry per destination index.
-
-    The trigger of destination ``d`` is source position ``t(d) = i(d) + 1`` (``i`` from
-    :func:`orbacc.model.resize.taps`), the position at which both of its pixels are in. A
-    trigger at ``t = src`` is *virtual*: a position after the line that reads no pixel. The
-    table is walked cyclically, line after line, so entry 0's step is counted from the last
-    trigger of the line before.
-
-    Parameters
-    ----------
-    src, dst : int
-        Source and destination lengths, ``4 <= dst <= src``.
-    axis : str
-        Name used in error messages.
-
-    Returns
-    -------
-    first : int
-        ``t(0)``, the position of the first trigger in a line (the countdown's start).
-    entries : list of dict
-        Per destination index: ``step`` (positions since the previous trigger, at least 1),
-        ``w1``, ``virtual`` (the trigger is the virtual position) and ``last`` (``d = dst - 1``).
-
-    Raises
-    ------
-    ValueError
-        If the sizes are not a downscale the hardware walks: ``dst`` below 4 (the line memory
-        is read three triggers ahead of its write), or a last trigger before the last source
-        position (the line would end after its last destination column, beyond a factor of
-        about 3).
-    """
-    if not 4 <= dst <= src:
-        raise ValueError(f"{axis} must be a destination size in 4..{src} (from {src}), not {dst}")
-    i0, _, _, w1 = model.taps(src, dst)
-    t = [int(i) + 1 for i in i0]
-    if t[-1] < src - 1:
-        raise ValueError(f"{axis} must shrink by at most about 3 ({src} to {dst} leaves source "
-                         f"positions after the last tap)")
-    length = src + (t[-1] == src)       # positions per line, the virtual one included
-    steps = [length - t[-1] + t[0]] + [b - a for a, b in zip(t, t[1:])]
-    assert min(steps) >= 1
-    assert t[-1] < src or w1[-1] == 0  # the clamp only meets a zero weight
-    return t[0], [{"step": s, "w1": int(w), "virtual": int(tt == src), "last": int(d == dst - 1)}
-                  for d, (s, w, tt) in enumerate(zip(steps, w1, t))]
 
 
 def _entry(plan):

@@ -64,7 +64,6 @@ takes the readies first and then the transfers:
 
 import collections
 import dataclasses
-import re
 
 import numpy as np
 
@@ -76,8 +75,6 @@ __all__ = ["Duty", "Sequence", "duty", "pattern_from_dict", "pattern_dict", "Tim
            "first_difference"]
 
 _DESC = 21
-#: The peak of a pyramid level's queue of records in :attr:`Timeline.peaks`.
-_LEVEL_QUEUE = re.compile(r"^level[0-9]+_queue$")
 
 
 class Duty:
@@ -203,11 +200,8 @@ def first_difference(want, got):
             k = next((k for k, (x, y) in enumerate(zip(a, b)) if x != y), min(len(a), len(b)))
             return (f"{name} differ at entry {k} of {len(a)} (model) / {len(b)} (RTL): "
                     f"model {a[k] if k < len(a) else 'none'}, RTL {b[k] if k < len(b) else 'none'}")
-    # The RTL's status port gives level 0's peaks alone: a pyramid's level queues, which the
-    # model reports too, have no port to be compared with.
-    shown = {k: v for k, v in want.peaks.items() if k in got.peaks or not _LEVEL_QUEUE.match(k)}
-    if shown != got.peaks:
-        return f"peaks differ: model {shown}, RTL {got.peaks}"
+    if want.peaks != got.peaks:
+        return f"peaks differ: model {want.peaks}, RTL {got.peaks}"
     if want.cycles != got.cycles:
         return f"cycles differ: model {want.cycles}, RTL {got.cycles}"
     return None
@@ -708,25 +702,11 @@ def simulate(beats, config, valid=None, ready=None, max_cycles=None):
 
 # -- the pyramid (hw/pyramid.py) ------------------------------------------------------------------
 
-def _merge_schedule(config):
-    """The levels of the merge's table of bands (``hw/merge.py``'s ``schedule``): one entry per
-    band of every level, sorted by (release row, level, band)."""
-    entries = []
-    for lv in range(config.levels):
-        lc = config.level_config(lv)
-        release = pipeline.release_rows(config, lv, list(range(0, lc.height, lc.band_rows)))
-        entries += [(int(r), lv, b) for b, r in enumerate(release)]
-    return [lv for _, lv, _ in sorted(entries)]
-
-
 def _resize_plan(src, dst):
-    """One axis of the resizer's tap table (``hw/resize.py``'s ``axis_plan``): the first
+    """One axis of the resizer's tap table (:func:`orbacc.model.resize.axis_plan`): the first
     trigger's position and, per destination index, ``(step, virtual, last)``."""
-    i0 = resize.taps(src, dst)[0]
-    t = [int(i) + 1 for i in i0]
-    length = src + (t[-1] == src)       # positions per line, the virtual one included
-    steps = [length - t[-1] + t[0]] + [b - a for a, b in zip(t, t[1:])]
-    return t[0], [(s, tt == src, d == dst - 1) for d, (s, tt) in enumerate(zip(steps, t))]
+    first, plan = resize.axis_plan(src, dst)
+    return first, [(e["step"], bool(e["virtual"]), bool(e["last"])) for e in plan]
 
 
 class _Resize:
@@ -812,7 +792,7 @@ class _Merge:
     """
 
     def __init__(self, config):
-        self.order = _merge_schedule(config)
+        self.order = pipeline.band_schedule(config)
         self.levels = config.levels
         self.state, self.index, self.loaded, self.left = "bands", 0, False, 0
         self.o_valid, self.o_last = False, False
@@ -882,6 +862,8 @@ def _simulate_pyramid(beats, config, valid, ready, max_cycles):
     cores = [_Core([b for im in images for b in video.beats_of(im[lv])],
                    config.level_config(lv), band_counts=True) for lv in range(levels)]
     resizers = [None] + [_Resize(config, lv) for lv in range(1, levels)]
+    # The queue of pixels after each resizer (``level_pixel_depth``).
+    pixels = [None] + [_Fifo(config.level_pixel_depth) for _ in range(1, levels)]
     queues = [_Fifo(config.level_queue_depth) for _ in range(levels)]
     counts = [_Fifo(2 * c.bands_n + 2) for c in cores]
     merge = _Merge(config)
@@ -902,7 +884,8 @@ def _simulate_pyramid(beats, config, valid, ready, max_cycles):
         records = [core.output(cycle, q.w_rdy) for core, q in zip(cores, queues)]
         if not offering and i < len(beats) and valid(cycle):
             offering = True
-        src_valid = [offering] + [r.o_valid for r in resizers[1:]]
+        src_valid = [offering] + [p.reg is not None for p in pixels[1:]]
+        made = [None] + [r.o_valid for r in resizers[1:]]
         next_ready = [r.i_ready for r in resizers[1:]] + [True]
         tready = [core.tready for core in cores]
         # A level's beat goes to its core and the next resizer together, when both are ready.
@@ -918,8 +901,9 @@ def _simulate_pyramid(beats, config, valid, ready, max_cycles):
                 elif offering:
                     stalls.append(cycle)
             else:
-                resizers[lv].step(src_valid[lv - 1] and tready[lv - 1],
-                                  tready[lv] and next_ready[lv])
+                room = pixels[lv].w_rdy
+                resizers[lv].step(src_valid[lv - 1] and tready[lv - 1], room)
+                pixels[lv].step(made[lv] and room, True, tready[lv] and next_ready[lv])
         for lv in range(levels):
             queues[lv].step(records[lv] is not None, records[lv], rec_ready[lv])
             counts[lv].step(cores[lv].band_count is not None, cores[lv].band_count,

@@ -49,7 +49,7 @@ import numpy as np
 from . import brief, cells, cordic, engine, fast, gaussian, moments, nms, resize
 
 __all__ = ["Features", "extract", "check_image", "candidates", "over_levels", "release_rows",
-           "DESCRIBE_ROWS", "LEVEL_COUNTS", "level_key"]
+           "band_schedule", "DESCRIBE_ROWS", "LEVEL_COUNTS", "level_key"]
 
 #: Rows below a keypoint that its description reads: the pattern's reach and the blur radius.
 DESCRIBE_ROWS = brief.REACH + gaussian.RADIUS
@@ -205,6 +205,28 @@ def release_rows(config, level, y):
         _, i1, _, _ = resize.taps(sizes[lv - 1][1], sizes[lv][1])
         need = i1[need]
     return need
+
+
+def band_schedule(config):
+    """The order of the bands of every level in the records (the module docstring): the
+    level of each band, one entry per band of every level, sorted by (release row, level,
+    band). The pyramid's merge walks it (``hw/merge.py``).
+
+    Parameters
+    ----------
+    config : OrbConfig
+
+    Returns
+    -------
+    list of int
+        The level of each band, in output order (the bands of one level in their order).
+    """
+    entries = []
+    for lv in range(config.levels):
+        lc = config.level_config(lv)
+        release = release_rows(config, lv, list(range(0, lc.height, lc.band_rows)))
+        entries += [(int(r), lv, b) for b, r in enumerate(release)]
+    return [lv for _, lv, _ in sorted(entries)]
 
 
 def level_key(level, count):

@@ -41,7 +41,7 @@ import functools
 
 import numpy as np
 
-__all__ = ["WEIGHT_BITS", "taps", "resize", "pyramid"]
+__all__ = ["WEIGHT_BITS", "taps", "axis_plan", "resize", "pyramid"]
 
 #: Fraction bits of a resize weight (the two weights of an output sum to ``2**WEIGHT_BITS``).
 WEIGHT_BITS = 8
@@ -124,3 +124,50 @@ def pyramid(image, config):
     for w, h in config.level_sizes[1:]:
         levels.append(resize(levels[-1], (w, h)))
     return levels
+
+
+def axis_plan(src, dst, axis="width"):
+    """The tap table of one axis as the hardware walks it: one entry per destination index.
+
+    The trigger of destination ``d`` is source position ``t(d) = i(d) + 1`` (``i`` from
+    :func:`taps`), the position at which both of its pixels are in. A
+    trigger at ``t = src`` is *virtual*: a position after the line that reads no pixel. The
+    table is walked cyclically, line after line, so entry 0's step is counted from the last
+    trigger of the line before.
+
+    Parameters
+    ----------
+    src, dst : int
+        Source and destination lengths, ``4 <= dst <= src``.
+    axis : str
+        Name used in error messages.
+
+    Returns
+    -------
+    first : int
+        ``t(0)``, the position of the first trigger in a line (the countdown's start).
+    entries : list of dict
+        Per destination index: ``step`` (positions since the previous trigger, at least 1),
+        ``w1``, ``virtual`` (the trigger is the virtual position) and ``last`` (``d = dst - 1``).
+
+    Raises
+    ------
+    ValueError
+        If the sizes are not a downscale the hardware walks: ``dst`` below 4 (the line memory
+        is read three triggers ahead of its write), or a last trigger before the last source
+        position (the line would end after its last destination column, beyond a factor of
+        about 3).
+    """
+    if not 4 <= dst <= src:
+        raise ValueError(f"{axis} must be a destination size in 4..{src} (from {src}), not {dst}")
+    i0, _, _, w1 = taps(src, dst)
+    t = [int(i) + 1 for i in i0]
+    if t[-1] < src - 1:
+        raise ValueError(f"{axis} must shrink by at most about 3 ({src} to {dst} leaves source "
+                         f"positions after the last tap)")
+    length = src + (t[-1] == src)       # positions per line, the virtual one included
+    steps = [length - t[-1] + t[0]] + [b - a for a, b in zip(t, t[1:])]
+    assert min(steps) >= 1
+    assert t[-1] < src or w1[-1] == 0  # the clamp only meets a zero weight
+    return t[0], [{"step": s, "w1": int(w), "virtual": int(tt == src), "last": int(d == dst - 1)}
+                  for d, (s, w, tt) in enumerate(zip(steps, w1, t))]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from orbacc.hw.top import OrbTop, timing
-from orbacc.model import OrbConfig, cycles, video
+from orbacc.model import OrbConfig, cycles, pipeline, video
 from test_hw_top import BASE, FRAMES, H, W, drive, simulate
 
 
@@ -253,7 +253,7 @@ def test_merge_model_is_the_rtl():
     config = OrbConfig(**BASE, levels=3)
     dut, model = Merge(config), cycles._Merge(config)
     rng = np.random.default_rng(4)
-    order = cycles._merge_schedule(config)
+    order = pipeline.band_schedule(config)
     frames = 6
     streams = [[] for _ in range(3)]
     counts = [[] for _ in range(3)]
@@ -298,56 +298,21 @@ def test_merge_model_is_the_rtl():
     simulate(dut, bench)
 
 
-def test_pyramid_tables_are_the_hardwares():
-    """The merge's table and the resizer's tap plans, as the model rebuilds them without
-    ``orbacc.hw``, equal the hardware's."""
-    from orbacc.hw.merge import schedule
-    from orbacc.hw.resize import axis_plan
+def pyramid_timeline(config, beats, footers, valid, ready):
+    """:func:`rtl_timeline` of the pyramid: its ``status`` holds level 0's peaks and those of
+    each level's record queue."""
+    from orbacc.hw.top import status_layout
 
-    for changes in (dict(width=640, height=480, levels=4), dict(width=333, height=251,
-                    levels=5, cell_size=0), dict(width=64, height=64, levels=2,
-                    scale_factor=1.001, border=21)):
-        config = OrbConfig(**changes)
-        assert cycles._merge_schedule(config) == schedule(config)
-        for a, b in zip(config.level_sizes, config.level_sizes[1:]):
-            for src, dst in zip(a, b):
-                first, plan = axis_plan(src, dst)
-                assert cycles._resize_plan(src, dst) == \
-                    (first, [(e["step"], bool(e["virtual"]), bool(e["last"])) for e in plan])
-
-
-def pyramid_timeline(config, beats, footers, valid, ready, monkeypatch):
-    """:func:`rtl_timeline` of the pyramid, with the peak level of each level's record queue
-    (read every cycle from the queues ``hw/pyramid.py`` makes: a record queue, then a count
-    queue, per level)."""
-    from amaranth.lib.fifo import SyncFIFOBuffered
-
-    import orbacc.hw.pyramid
-
-    made = []
-
-    class Probed(SyncFIFOBuffered):
-        def __init__(self, **kwargs):
-            super().__init__(**kwargs)
-            made.append(self)
-
-    monkeypatch.setattr(orbacc.hw.pyramid, "SyncFIFOBuffered", Probed)
     dut = OrbTop(config)
-    got, peaks = {}, [0] * config.levels
-
-    def before(ctx, i):
-        for lv in range(config.levels):
-            peaks[lv] = max(peaks[lv], ctx.get(made[2 * lv].level))
+    got = {}
 
     async def bench(ctx):
-        await drive(ctx, dut, beats, footers, valid, ready, before=before, timeline=got)
+        await drive(ctx, dut, beats, footers, valid, ready, timeline=got)
         status = ctx.get(dut.status)
-        got["peaks"] = {name: int(getattr(status, "peak_" + name)) for name in
-                        ("keypoint_queue", "band_records", "output_queue")}
+        got["peaks"] = {name.removeprefix("peak_"): int(getattr(status, name))
+                        for name, _ in status_layout(config)}
 
     simulate(dut, bench)
-    assert len(made) == 2 * config.levels
-    got["peaks"].update({f"level{lv}_queue": p for lv, p in enumerate(peaks)})
     return got["inputs"], got["outputs"], got["stalls"], got["peaks"]
 
 
@@ -380,7 +345,7 @@ def _odd_frame():
                  marks=pytest.mark.slow),
 ], ids=["3-levels-rows-drops-both", "2-levels-free", "3-levels-both", "2-levels-dense-full",
         "copy-virtual", "odd-sizes"])
-def test_pyramid_cycles_match_rtl(frames, changes, valid_duty, ready_duty, monkeypatch):
+def test_pyramid_cycles_match_rtl(frames, changes, valid_duty, ready_duty):
     """The pyramid's timeline (every level's core, the resizers, the level queues and the
     merge) equal to the RTL's on every cycle, level footers among the outputs."""
     config = OrbConfig(**{**BASE, **changes})
@@ -391,7 +356,7 @@ def test_pyramid_cycles_match_rtl(frames, changes, valid_duty, ready_duty, monke
     # Each frame: its records, a level footer per level (tlast 0), the footer.
     assert sum(last for _, last in model.outputs) == len(frames)
     assert (model.inputs, model.outputs, model.stalls, model.peaks) == \
-        pyramid_timeline(config, beats, len(frames), valid, ready, monkeypatch)
+        pyramid_timeline(config, beats, len(frames), valid, ready)
 
 
 def test_pyramid_model_refuses_a_broken_frame():
