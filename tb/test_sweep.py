@@ -860,24 +860,28 @@ def _alive(pid):
         return False
 
 
+# Starts the command of its arguments with SIGINT ignored, as a shell without job control
+# starts a background job (``cmd &`` in a script, or a test run launched that way): the
+# process inherits the ignored SIGINT and Python installs no KeyboardInterrupt handler.
+IGNORING_SIGINT = ("import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+                   "os.execv(sys.argv[1], sys.argv[1:])")
+
+
 @pytest.mark.skipif(not hasattr(os, "killpg"), reason="POSIX process groups")
-@pytest.mark.parametrize("workers, sig", [
-    (2, signal.SIGTERM),
-    # Known bug, not fixed: in about one full-suite run in four on 2 cores (never alone) the
-    # sweep interrupted by SIGINT with two workers prints nothing and has not exited after 60 s
-    # (a hang in the interrupt path, not slowness); kept out of the default run until fixed.
-    pytest.param(2, signal.SIGINT, marks=pytest.mark.slow),
-    (1, signal.SIGTERM), (2, signal.SIGKILL)])
-def test_killed_sweep_leaves_no_tool_running(tmp_path, workers, sig):
+@pytest.mark.parametrize("workers, sig, sigint_ignored", [
+    (2, signal.SIGTERM, False), (2, signal.SIGINT, False), (1, signal.SIGTERM, False),
+    (2, signal.SIGKILL, False), (2, signal.SIGINT, True), (1, signal.SIGINT, True)])
+def test_killed_sweep_leaves_no_tool_running(tmp_path, workers, sig, sigint_ignored):
     if sig == signal.SIGKILL and not sys.platform.startswith("linux"):
         pytest.skip("PR_SET_PDEATHSIG is Linux only")
     (tmp_path / "sleepy_helper.py").write_text(HELPER)
     children = tmp_path / "children"
     children.mkdir()
     env = {**os.environ, "SWEEP_CHILDREN": str(children)}
-    proc = subprocess.Popen([sys.executable, "-c", DRIVER, str(tmp_path), str(tmp_path / "out"),
-                             str(workers)], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    start = [sys.executable, "-c", IGNORING_SIGINT] if sigint_ignored else []
+    proc = subprocess.Popen(start + [sys.executable, "-c", DRIVER, str(tmp_path),
+                                     str(tmp_path / "out"), str(workers)],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     pids = []
     try:
         deadline = time.monotonic() + 60

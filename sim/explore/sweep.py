@@ -165,9 +165,11 @@ Interruption
     group that the tools it runs (Yosys, nextpnr) join, and the whole group is killed; with
     ``workers=1``, the processes the sweep started below the caller are killed. On Linux a
     worker also dies with its tools when the parent is killed outright (SIGKILL), through
-    ``PR_SET_PDEATHSIG``. Finished points stay in ``points/``, so the same command resumes.
-    With ``--dask`` the cluster's tasks are cancelled, but a task already running on a remote
-    worker runs to its end (dask does not stop a running task).
+    ``PR_SET_PDEATHSIG``. SIGINT stops the sweep even when it was started with SIGINT ignored
+    (as a background job of a non-interactive shell is), which Python alone would not turn
+    into a ``KeyboardInterrupt``. Finished points stay in ``points/``, so the same command
+    resumes. With ``--dask`` the cluster's tasks are cancelled, but a task already running on a
+    remote worker runs to its end (dask does not stop a running task).
 """
 
 import contextlib
@@ -979,17 +981,22 @@ def _evaluate_pending(pending, dask_address, workers, evaluate, configs, raw, th
 
 
 #: Signals that stop a sweep with :class:`SweepInterrupted` (SIGINT raises KeyboardInterrupt
-#: by itself).
+#: by itself, unless it is ignored or left to its default action: :func:`_signals_interrupt`).
 _STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n))
 
 
 @contextlib.contextmanager
 def _signals_interrupt():
-    """Turn SIGTERM and SIGHUP into :class:`SweepInterrupted` while the points run.
+    """Turn SIGTERM and SIGHUP into :class:`SweepInterrupted` while the points run, and SIGINT
+    too when Python would not raise KeyboardInterrupt for it.
 
-    Their default action ends the process at once, with no ``finally`` run, which would leave
-    the workers and their tools running. Only the main thread can install handlers; elsewhere
-    the signals keep their actions.
+    The default action of SIGTERM and SIGHUP ends the process at once, with no ``finally``
+    run, which would leave the workers and their tools running. SIGINT keeps a handler of
+    Python's (KeyboardInterrupt, or the caller's own), but one that is ignored or has its
+    default action gets ours: a process started with SIGINT ignored (any background job of a
+    non-interactive shell, ``cmd &`` in a script) gets no KeyboardInterrupt from Python, so a
+    ``kill -INT`` would be lost and the sweep would run on. Only the main thread can install
+    handlers; elsewhere the signals keep their actions.
     """
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -998,9 +1005,12 @@ def _signals_interrupt():
     def handler(signum, frame):
         raise SweepInterrupted(signum)
 
+    stop = list(_STOP_SIGNALS)
+    if signal.getsignal(signal.SIGINT) in (signal.SIG_IGN, signal.SIG_DFL):
+        stop.append(signal.SIGINT)
     previous = {}
     try:
-        for sig in _STOP_SIGNALS:
+        for sig in stop:
             previous[sig] = signal.signal(sig, handler)
         yield
     finally:
