@@ -584,6 +584,7 @@ COLUMN_UNITS = {
     "gaussian": "name or q (kernel sum 2^q)", "angle_bins": "bins per turn",
     "cordic_iterations": "stages", "border": "pixels", "band_capacity": "candidates per band",
     "levels": "pyramid levels", "scale_factor": "ratio", "engines": "descriptor engines",
+    "level_engines": "rule (same or rate)",
     "rot_err_mean": "fraction", "dg_err_mean": "fraction", "desc_dist": "bits",
     "repeatability": "fraction", "ref_precision": "fraction", "ref_recall": "fraction",
     "ref_jaccard": "fraction", "ref_angle_within_half_bin": "fraction",
