@@ -105,7 +105,8 @@ Units (:data:`COLUMN_UNITS`, also under ``units`` in ``sweep.json``)
       degrees); ``cordic_iterations``: CORDIC stages; ``band_capacity``: admitted candidates
       per band of cells; ``score``: ``opencv`` or ``sad``; ``blur_before_fast``: ``true`` or
       ``false``; ``levels``: pyramid levels; ``scale_factor``: ratio of consecutive level
-      sizes; ``engines``: descriptor engines of the core.
+      sizes; ``engines``: descriptor engines of the core; ``level_engines``: ``same`` or
+      ``rate`` (the engines of the pyramid's levels).
     - ``rot_err_*``, ``dg_err_*``: fraction (0..1) of the selected keypoints whose
       nearest-Hamming match is wrong.
     - ``desc_dist``, ``ref_mean_hamming``: bits (mean Hamming distance, 0..256).
