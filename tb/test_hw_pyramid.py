@@ -18,7 +18,7 @@ from orbacc.model import OrbConfig, extract, records
 from orbacc.model.config import ConfigError
 
 from hwsim import raises, run
-from test_hw_top import BASE, FRAMES, run_frames
+from test_hw_top import BASE, FRAMES, check, run_frames
 
 F = records.FOOTER_FIELDS
 
@@ -144,16 +144,11 @@ def test_merge_against_its_rule(changes):
     assert got == want
 
 
-def check(config, names, **kwargs):
-    frames = [FRAMES[n] for n in names]
-    for name, img, beats in zip(names, frames, run_frames(config, frames, **kwargs)):
-        want = extract(img, config)
-        keypoints, footer = records.decode(beats)
-        assert keypoints == want.records(), name
-        assert footer == want.footer, name
+def _level_footers(config):
+    def also(name, beats):
         lf = [w for w, last in beats if not last and records.is_level_footer(w)]
         assert len(lf) == config.levels and len(set(lf)) == config.levels, name
-        assert {r["level"] for r in keypoints} <= set(range(config.levels)), name
+    return also
 
 
 @pytest.mark.parametrize("changes,names,ready", [
@@ -167,7 +162,7 @@ def check(config, names, **kwargs):
 ], ids=["2-levels", "3-levels-rows-drops-backpressure", "3-levels-rate-engines"])
 def test_pyramid_bit_exact(changes, names, ready):
     config = OrbConfig(**{**BASE, **changes})
-    check(config, names, **({"ready": ready} if ready else {}))
+    check(config, names, _level_footers(config), **({"ready": ready} if ready else {}))
 
 
 @pytest.mark.slow

@@ -100,13 +100,17 @@ def run_frames(config, frames, ready=lambda cycle: True):
     return run_stream(config, beats, len(frames), ready=ready)
 
 
-def check(config, names, **kwargs):
+def check(config, names, also=None, **kwargs):
+    """The records and footer of each frame against the model; ``also(name, beats)``, if
+    given, checks more of each frame's beats."""
     frames = [FRAMES[n] for n in names]
     for name, img, beats in zip(names, frames, run_frames(config, frames, **kwargs)):
         want = extract(img, config)
         keypoints, footer = records.decode(beats)
         assert keypoints == want.records(), name
         assert footer == want.footer, name
+        if also is not None:
+            also(name, beats)
 
 
 @pytest.mark.parametrize("changes,names", [
