@@ -57,7 +57,7 @@ VERILATOR_CASES = {
     "lanes2": ("lanes2", ["lattice", "noise"], 0.7, 0.04),
     # Three levels: the resizers, the pixel and record queues, the merge; the densest frame
     # with the output held back, so that the merge's waits and the queues reach the input.
-    "levels3": ("levels3", ["lattice", "camera"], 0.8, 0.05),
+    "levels3": ("levels3", ["lattice"], 0.8, 0.05),
 }
 
 

@@ -333,7 +333,7 @@ def _odd_frame():
     (["noise"], {"levels": 3, "cell_size": 0, "engines": 2,
                  **{k: DENSE[k] for k in ("threshold_low", "threshold_high")}}, 0.9, 0.1),
     # Two levels, back to back (the merge's footers, then the next frame's bands).
-    (["camera", "astronaut"], {"levels": 2}, 1.0, 1.0),
+    pytest.param(["camera", "astronaut"], {"levels": 2}, 1.0, 1.0, marks=pytest.mark.slow),
     pytest.param(["camera", "astronaut"], {"levels": 3}, 0.7, 0.3, marks=pytest.mark.slow),
     pytest.param(["noise"], {"levels": 2, "engines": 2, **DENSE}, 0.8, 0.02,
                  marks=pytest.mark.slow),

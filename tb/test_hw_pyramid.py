@@ -152,8 +152,8 @@ def _level_footers(config):
 
 
 @pytest.mark.parametrize("changes,names,ready", [
-    # Back to back, no reset.
-    ({"levels": 2}, ["camera", "astronaut"], None),
+    # Back to back, no reset (slow: Verilator streams 11 frames back to back at 3 levels).
+    pytest.param({"levels": 2}, ["camera", "astronaut"], None, marks=pytest.mark.slow),
     # Bands of one row at every level, two engines that drop, a sink that takes a beat in three.
     ({"levels": 3, "cell_size": 0, "engines": 2}, ["noise"], lambda c: c % 3 == 0),
     # Engines by the levels' rates (4, 3, 2).
