@@ -142,8 +142,7 @@ class Pyramid(wiring.Component):
             peak = getattr(self.status, f"peak_level{lv}_queue")
             with m.If(queue.level > peak):
                 m.d.sync += peak.eq(queue.level)
-            bands = -(-lc.height // lc.band_rows)
-            counts = SyncFIFOBuffered(width=merge.count_bits, depth=2 * bands + 2)
+            counts = SyncFIFOBuffered(width=merge.count_bits, depth=lc.band_count_depth)
             m.submodules[f"counts{lv}"] = counts
             m.d.comb += [counts.w_en.eq(core.bands.valid), counts.w_data.eq(core.bands.payload),
                          merge.bands[lv].valid.eq(counts.r_rdy),

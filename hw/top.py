@@ -634,7 +634,7 @@ class OrbTop(wiring.Component):
         """
         cfg = self._config
         rows = cfg.band_rows
-        n = -(-cfg.height // rows)
+        n = cfg.bands
         closed = Signal(range(n + 1), name="bands_closed")
         count = Signal(range(cfg.band_depth + 1), name="band_starts")
         next_row = Signal.like(sy, name="band_next_row", init=rows)

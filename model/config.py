@@ -247,6 +247,17 @@ class OrbConfig:
         return self.cell_size or 1
 
     @property
+    def bands(self):
+        """Bands of a frame: ``ceil(height / band_rows)``."""
+        return -(-self.height // self.band_rows)
+
+    @property
+    def band_count_depth(self):
+        """Band counts a pyramid queues for each level's merge: two frames' :attr:`bands` and
+        two more, since a count can not wait (``orbacc.hw.pyramid``)."""
+        return 2 * self.bands + 2
+
+    @property
     def band_depth(self):
         """Admitted candidates one band holds: ``band_capacity`` or the derived default.
 

@@ -438,7 +438,7 @@ class _Core:
         # _bands: bands closed in this frame, starts in the open band, the next band's first
         # row, and the counts of the bottom bands after the frame.
         self.band_counts = band_counts
-        self.bands_n = -(-self.h // self.rows)
+        self.bands_n = config.bands
         self.closed, self.band_starts, self.next_row, self.closing = 0, 0, self.rows, False
         self.band_count = None
 
@@ -865,7 +865,7 @@ def _simulate_pyramid(beats, config, valid, ready, max_cycles):
     # The queue of pixels after each resizer (``level_pixel_depth``).
     pixels = [None] + [_Fifo(config.level_pixel_depth) for _ in range(1, levels)]
     queues = [_Fifo(config.level_queue_depth) for _ in range(levels)]
-    counts = [_Fifo(2 * c.bands_n + 2) for c in cores]
+    counts = [_Fifo(config.level_config(lv).band_count_depth) for lv in range(levels)]
     merge = _Merge(config)
     i, offering = 0, False
     inputs, outputs, stalls = [], [], []

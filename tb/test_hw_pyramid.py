@@ -44,8 +44,7 @@ def test_schedule_is_the_model_order(changes):
     order, and the records of the model come band by band in the table's order."""
     config = OrbConfig(**changes)
     table = schedule(config)
-    sizes = [-(-config.level_config(lv).height // config.level_config(lv).band_rows)
-             for lv in range(config.levels)]
+    sizes = [config.level_config(lv).bands for lv in range(config.levels)]
     assert [table.count(lv) for lv in range(config.levels)] == sizes
     # The table as (level, band): each level's entries are its bands 0, 1, 2, ...
     seen = [0] * config.levels
