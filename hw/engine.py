@@ -235,6 +235,11 @@ class BriefEngine(wiring.Component):
         Build the rotation table inside the engine (default). With ``False`` the engine reads
         it through ``t_addr`` and ``t_data`` from memories built elsewhere
         (:meth:`table_memories`), so that one dual-port table serves two engines.
+    in_order : bool
+        (Four and eight lanes.) A start is taken in any cycle with ``busy`` = 0: without
+        ``col_valid`` the engine waits for the next valid beat, which is the start beat
+        (the pool holds the stream while keypoints of a beat start one a cycle); and the
+        evaluation is set up only with ``go`` (``setup`` says when). Needs ``late_bin``.
     late_bin : bool
         The keypoint's bin comes after its start in one ``bin_valid`` pulse, during the
         capture or after it, and the evaluation waits for it (``False``, the default: the bin
@@ -293,6 +298,11 @@ class BriefEngine(wiring.Component):
         The same a cycle further ahead: what ``busy`` will be in two cycles unless a start is
         taken in this or the next one, and whether the patch's last beat is the one after
         the next beat taken (the pool computes its stall for the cycle after next).
+    go, setup : In(1), Out(1), only with ``in_order``
+        The engine may set up its evaluation in this cycle; it does (a one-cycle pulse). The
+        pool lets one engine at a time set up, in start order, so that no two results come
+        in one cycle (at four and eight lanes two keypoints of one beat complete their
+        patches together).
     o_valid : Out(1)
         One-cycle pulse: ``descriptor`` and ``o_bin`` hold a keypoint's result in this cycle.
     descriptor : Out(unsigned(256))
@@ -319,7 +329,7 @@ class BriefEngine(wiring.Component):
     assert CYCLES_PER_KEYPOINT - (SIDE - 1) == model_timing.ENGINE_FREE
     assert SIDE == model_timing.ENGINE_COLUMNS
 
-    def __init__(self, config, *, own_table=True, late_bin=False):
+    def __init__(self, config, *, own_table=True, late_bin=False, in_order=False):
         # A rejected component was never meant to be used: silence Amaranth's unused warning.
         if not isinstance(config, OrbConfig):
             self._MustUse__silence = True
@@ -357,6 +367,11 @@ class BriefEngine(wiring.Component):
         self._words = [int(w) for w in words.ravel()]                 # address row * 256 + k
         self._own_table = bool(own_table)
         self._late_bin = bool(late_bin)
+        self._in_order = bool(in_order)
+        if in_order and not late_bin:
+            self._MustUse__silence = True
+            raise ValueError("An engine that starts in any cycle and evaluates in order "
+                             "(in_order=True) needs late_bin=True")
         blocks = -(-len(self._words) // TABLE_BLOCK)
         table = {} if self._own_table else {
             "t_addr": Out(self.block_bits),
@@ -384,6 +399,7 @@ class BriefEngine(wiring.Component):
             "o_bin":      Out(unsigned(config.bin_bits)),
             **table,
             **({"bound": Out(1), "bound_next": Out(1)} if self._late_bin else {}),
+            **({"go": In(1), "setup": Out(1)} if self._in_order else {}),
         })
 
     @property
@@ -522,7 +538,7 @@ class BriefEngine(wiring.Component):
         # -- capture: the start beat and the next valid beats up to the patch's last column ----
         wptr = Signal(range(words))                  # a word per beat
         capturing = self.capturing
-        left = Signal(range(max(self._beats)))       # beats still to capture
+        left = Signal(range(max(self._beats) + self._in_order))   # beats still to capture
         pending = Signal()                           # a complete patch awaits its evaluation
         cap_base = Signal(range(ring), reset_less=True)
         cap_bin = Signal(bin_bits, reset_less=True)
@@ -538,7 +554,7 @@ class BriefEngine(wiring.Component):
 
         # busy, as a register: high from a take until the evaluation issues free_step (while
         # capturing, pending or evaluating before that step), so take depends on no logic.
-        take = self.start & self.col_valid & ~self.busy
+        take = self.start & ~self.busy if self._in_order else self.start & self.col_valid & ~self.busy
         # freeing: the evaluation issues step free_step - 1 in this cycle (busy falls next);
         # freeing_next: it issues free_step - 2. Registers, loaded a cycle ahead (the step
         # advances in every active cycle), so that busy_next and busy_next2, which the pool's
@@ -575,6 +591,9 @@ class BriefEngine(wiring.Component):
             first, base = SIDE - 1, wptr
         else:
             first, base = (self.lane + (SIDE - 1))[lane_bits:], Cat(self.lane, wptr)
+        if self._in_order:
+            # A start without a beat captures its start beat with the next valid one.
+            first = Mux(self.col_valid, first, first + 1)
         with m.If(take):
             m.d.sync += [capturing.eq(1), left.eq(first), cap_base.eq(base),
                          cap_bin.eq(self.bin)]
@@ -617,7 +636,11 @@ class BriefEngine(wiring.Component):
         m.d.sync += [cap_row.eq(row_of), cap_quad.eq(quad_of)]
 
         # -- evaluation: one table word per cycle ----------------------------------------------
-        with m.If((pending & ready if self._late_bin else pending) & ~active):
+        can_setup = (pending & ready if self._late_bin else pending) & ~active
+        if self._in_order:
+            can_setup = can_setup & self.go
+            m.d.comb += self.setup.eq(can_setup)
+        with m.If(can_setup):
             m.d.sync += [pending.eq(0), active.eq(1), step.eq(0), ev_base.eq(cap_base),
                          ev_row.eq(cap_row), ev_quad.eq(cap_quad), ev_bin.eq(cap_bin)]
         with m.If(active):

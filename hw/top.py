@@ -265,6 +265,10 @@ class OrbTop(wiring.Component):
         # addressed by beat (x / P), and every 2-D stage has P lanes side by side.
         lanes = cfg.pixels_per_clock
         shift = lanes.bit_length() - 1
+        # At four and eight lanes a beat can hold several keypoints that start with it: they
+        # start one a cycle while the stream waits (``docs/architecture.md``, "Four and eight
+        # pixels per clock").
+        wide = lanes >= 4
         m.submodules.raw_lines = raw = LineBuffer(cfg, rows=rows, transparent=False)
         m.d.comb += [raw.en.eq(enable("raw_lines")), raw.x.eq(beat_x >> shift),
                      raw.i.eq(beat_pixel)]
@@ -354,13 +358,19 @@ class OrbTop(wiring.Component):
             m.d.comb += [cells.c_valid.eq(keeps[0] & inside), cells.c_x.eq(kx),
                          cells.c_score.eq(nms_scores[0]), cells.c_strong.eq(nms_strongs[0])]
         else:
-            # NMS keeps no two neighbours, so at two lanes a beat holds one candidate at most.
-            assert lanes == 2
             kept = []
             for p in range(lanes):
                 inside = Signal(name=f"inside_border{p}")
                 m.d.comb += inside.eq((kx + p >= b) & (kx + p < w - b) & (ky >= b) & (ky < h - b))
                 kept.append(keeps[p] & inside)
+        if lanes >= 4:
+            # Up to P / 2 candidates a beat: the cell filter takes every lane.
+            m.d.comb += [cells.c_valid.eq(Cat(kept)), cells.c_x.eq(kx),
+                         cells.c_strong.eq(Cat(nms_strongs))]
+            for p in range(lanes):
+                m.d.comb += cells.c_score[p].eq(nms_scores[p])
+        elif lanes == 2:
+            # NMS keeps no two neighbours, so at two lanes a beat holds one candidate at most.
             m.d.comb += [cells.c_valid.eq(kept[0] | kept[1]),
                          cells.c_x.eq(kx + kept[1]),
                          cells.c_score.eq(Mux(kept[1], nms_scores[1], nms_scores[0])),
@@ -405,7 +415,8 @@ class OrbTop(wiring.Component):
         engines = []
         for i in range(cfg.engines):
             m.submodules[f"engine{i}"] = eng = BriefEngine(cfg, own_table=False,
-                                                           late_bin=lanes > 1)
+                                                           late_bin=lanes > 1,
+                                                           in_order=wide)
             engines.append(eng)
         for j in range(0, cfg.engines, 2):
             pair = engines[j:j + 2]
@@ -428,9 +439,16 @@ class OrbTop(wiring.Component):
                                    for eng in engines).all())
         start = Signal(name="start")
         drop = Signal(name="drop")
-        m.d.comb += [start.eq(en & match & free.any()),
-                     drop.eq(en & match & ~free.any() & copying),
-                     cells.k_pop.eq(start | drop)]
+        if wide:
+            # A start or a drop in any cycle: the engines wait for the start beat's columns
+            # (``in_order``), and the records' reservation is tested here (a start may come
+            # while the stream waits, where the stall below does not hold it back).
+            m.d.comb += [start.eq(match & free.any() & out.room),
+                         drop.eq(match & ~free.any() & copying)]
+        else:
+            m.d.comb += [start.eq(en & match & free.any()),
+                         drop.eq(en & match & ~free.any() & copying)]
+        m.d.comb += cells.k_pop.eq(start | drop)
         # The input's stall, a register: in this cycle, the pipeline's condition for the cycle
         # after next, which the input then obeys in the next cycle (a keypoint at the start
         # stage that can neither start nor be dropped, or a frame end without a reserved beat
@@ -457,7 +475,19 @@ class OrbTop(wiring.Component):
         match_pop = Signal(name="start_match_pop")
         m.d.comb += [match_hold.eq(cells.k_rdy & in_beat(nsx, head_x) & (nsy == head_y)),
                      match_pop.eq(cells.n_rdy & in_beat(nsx, cells.n_x) & (nsy == cells.n_y))]
-        m.d.sync += match.eq(Mux(pop, match_pop, match_hold))
+        if wide:
+            # Keypoints of one beat start in consecutive cycles, so the one written into the
+            # head now may be the next cycle's head: the head and the one after it in the
+            # next cycle come from the head queue as they will be (``a_*``, ``b_*``).
+            head_next = Signal(name="start_head_next")
+            second_next = Signal(name="start_second_next")
+            m.d.comb += [
+                head_next.eq(cells.a_rdy & in_beat(nsx, cells.a_x) & (nsy == cells.a_y)),
+                second_next.eq(cells.b_rdy & in_beat(nsx, cells.b_x) & (nsy == cells.b_y)),
+            ]
+            m.d.sync += match.eq(head_next)
+        else:
+            m.d.sync += match.eq(Mux(pop, match_pop, match_hold))
 
         def engines_next(taken):
             """All engines busy, all copying and all copying a column on, in the next cycle,
@@ -495,7 +525,17 @@ class OrbTop(wiring.Component):
 
         # No pop: a frame end now reserves a beat; a pop comes with ``en``, never with it.
         room_hold = Mux(frame_done, out.room_next_event, out.room_next)
-        if lanes == 1:
+        if wide:
+            # The next cycle's condition: its head can neither start nor be dropped, or
+            # another keypoint of the same beat comes after it (the beat waits for it).
+            tk = [first[i] & start for i in range(cfg.engines)]
+            busy_n = Cat(eng.busy_next | t for eng, t in zip(engines, tk)).all()
+            copying_n = Cat(eng.bound_next | t for eng, t in zip(engines, tk)).all()
+            room_n = Mux(start | frame_done, out.room_next_event, out.room_next)
+            m.d.comb += engine_stall.eq((head_next & (second_next
+                                                      | Mux(busy_n, ~copying_n, ~room_n)))
+                                        | (video.ending & ~room_n))
+        elif lanes == 1:
             hold = stall_case("hold", cells.k_rdy, head_x, head_y, False, room_hold)
             started = stall_case("start", cells.n_rdy, cells.n_x, cells.n_y, True,
                                  out.room_next_event)
@@ -519,11 +559,28 @@ class OrbTop(wiring.Component):
                                       out.room_next)
             m.d.comb += engine_stall.eq(Mux(pop, Mux(start, started, dropped), hold))
 
+        # The engine that takes a start is the lowest free one; its number goes into the
+        # ``described`` queue beside the keypoint, so that the result is picked by a registered
+        # index rather than by an OR of every engine's result gated by its ``o_valid``.
+        taker = Signal(range(max(2, cfg.engines)), name="engine_taker")
+        for i in reversed(range(cfg.engines)):
+            with m.If(free[i]):
+                m.d.comb += taker.eq(i)
+
         # -- orientation: tagged when the moments' disc is centred on the started keypoint -------
         en_orient = enable("orientation")
         m.submodules.moments = mom = Moments(cfg)
-        m.submodules.cordic = cordic = Cordic(cfg)
-        m.d.comb += [mom.en.eq(en_orient), cordic.en.eq(en_orient)]
+        if wide:
+            # Two keypoints whose moments come out with the same beat are two or more lanes
+            # apart (NMS), so lanes 2g and 2g + 1 share CORDIC g: P / 2 of them.
+            cordics = [Cordic(cfg) for _ in range(lanes // 2)]
+            for g, cd in enumerate(cordics):
+                m.submodules[f"cordic{g}"] = cd
+                m.d.comb += cd.en.eq(en_orient)
+        else:
+            m.submodules.cordic = cordic = Cordic(cfg)
+            m.d.comb += cordic.en.eq(en_orient)
+        m.d.comb += mom.en.eq(en_orient)
         # The disc is read from the oldest rows of the raw lines: its centre is 21 + start_rows
         # rows above the beat, as the patch's.
         if lanes == 1:
@@ -533,6 +590,39 @@ class OrbTop(wiring.Component):
                 m.d.comb += mom.column[r].eq(raw_col[r])
             m.d.comb += [cordic.i_valid.eq(mom.o_valid),
                          cordic.m10.eq(mom.m10), cordic.m01.eq(mom.m01)]
+        elif wide:
+            # The moments of every lane come out in every beat; a keypoint's are those of its
+            # lane (x mod P) ``moments_tags`` en-cycles after its start (the disc completes
+            # before the start here: the tag could not go in with it). The tag carries the
+            # engine that took the keypoint; a start while the stream waits enters the tag
+            # with the next beat (``pending``), as the engine takes the start beat then.
+            for r in range(lanes):
+                for v in range(2 * model_moments.RADIUS + 1):
+                    m.d.comb += mom.column[r][v].eq(raw_cols[r][v])
+            m.d.comb += mom.i_valid.eq(0)
+            here = [Signal(name=f"start_lane{r}") for r in range(lanes)]
+            outs = []
+            for r, d in enumerate(t["moments_tags"]):
+                pending = Signal(name=f"moments_pending{r}")
+                pending_eng = Signal.like(taker, name=f"moments_pending{r}_engine")
+                m.d.comb += here[r].eq(start & (head_x[:shift] == r))
+                with m.If(en_orient):
+                    m.d.sync += pending.eq(0)
+                with m.Elif(here[r]):
+                    m.d.sync += [pending.eq(1), pending_eng.eq(taker)]
+                tag_in = Signal(1 + len(taker), name=f"moments_tag{r}_in")
+                m.d.comb += tag_in.eq(Mux(pending, Cat(1, pending_eng), Cat(here[r], taker)))
+                outs.append(delay(tag_in, d, f"moments_tag{r}", en_orient))
+            bins = []
+            for g, cd in enumerate(cordics):
+                lo, hi = outs[2 * g], outs[2 * g + 1]
+                eng_in = Signal.like(taker, name=f"cordic{g}_engine_in")
+                m.d.comb += [cd.i_valid.eq(lo[0] | hi[0]),
+                             cd.m10.eq(Mux(hi[0], mom.m10[2 * g + 1], mom.m10[2 * g])),
+                             cd.m01.eq(Mux(hi[0], mom.m01[2 * g + 1], mom.m01[2 * g])),
+                             eng_in.eq(Mux(hi[0], hi[1:], lo[1:]))]
+                bins.append((cd.o_valid & en_orient, delay(eng_in, cd.latency, f"cordic{g}_engine",
+                                                          en_orient), cd.bin))
         else:
             # The tag goes in on the keypoint's lane (x mod P) with the beat that completes its
             # disc, a count of en-cycles after the start that depends on that lane; no two
@@ -548,19 +638,22 @@ class OrbTop(wiring.Component):
                 m01 = Mux(mom.o_valid[r], mom.m01[r], m01)
             m.d.comb += [cordic.i_valid.eq(mom.o_valid.any()), cordic.m10.eq(m10),
                          cordic.m01.eq(m01)]
-        bin_valid = delay(cordic.o_valid, t["bin_delay"], "bin_valid", en_orient)
-        bin_value = delay(cordic.bin, t["bin_delay"], "bin", en_orient)
+        if not wide:
+            bin_valid = delay(cordic.o_valid, t["bin_delay"], "bin_valid", en_orient)
+            bin_value = delay(cordic.bin, t["bin_delay"], "bin", en_orient)
 
-        # The engine that takes a start is the lowest free one; its number goes into the
-        # ``described`` queue beside the keypoint, so that the result is picked by a registered
-        # index rather than by an OR of every engine's result gated by its ``o_valid``.
-        taker = Signal(range(max(2, cfg.engines)), name="engine_taker")
-        for i in reversed(range(cfg.engines)):
-            with m.If(free[i]):
-                m.d.comb += taker.eq(i)
         taken = Const(0, 1)
         if lanes == 1:
             patch = Cat(blur_col[r] for r in range(_SIDE))        # the oldest 37 blurred rows
+        elif wide:
+            # The engines set up their evaluations one a cycle, in start order (two of one
+            # beat complete their patches together): the next one's number waits here.
+            m.submodules.setups = setups = SyncFIFOBuffered(width=len(taker),
+                                                            depth=2 * cfg.engines)
+            m.d.comb += [setups.w_en.eq(start), setups.w_data.eq(taker),
+                         setups.r_en.eq(Cat(eng.setup for eng in engines).any())]
+            start_lane = Signal(shift, name="start_lane")
+            m.d.comb += start_lane.eq(head_x - sx)
         else:
             # The bins come in start order, one per en-cycle at most: each goes to the engine
             # that took its keypoint, whose number waits here from the start.
@@ -577,9 +670,23 @@ class OrbTop(wiring.Component):
         for i, eng in enumerate(engines):
             # Priority to the lowest free engine.
             en_eng = enable(f"engine{i}")
-            m.d.comb += [eng.col_valid.eq(en_eng), eng.start.eq(match & free[i] & ~taken),
-                         eng.bin.eq(bin_value)]
-            if lanes == 1:
+            m.d.comb += eng.col_valid.eq(en_eng)
+            if wide:
+                m.d.comb += eng.start.eq(match & out.room & free[i] & ~taken)
+                # The bin from the CORDIC whose tag names this engine (one at most).
+                value, valid = Const(0, cfg.bin_bits), Const(0, 1)
+                for pulse, number, bin_g in bins:
+                    mine = pulse & (number == i)
+                    value, valid = Mux(mine, bin_g, value), valid | mine
+                m.d.comb += [eng.bin.eq(value), eng.bin_valid.eq(valid),
+                             eng.go.eq(setups.r_rdy & (setups.r_data == i))]
+            else:
+                m.d.comb += [eng.start.eq(match & free[i] & ~taken), eng.bin.eq(bin_value)]
+            if wide:
+                for j in range(lanes):
+                    m.d.comb += eng.column[j].eq(Cat(blur_cols[j][r] for r in range(_SIDE)))
+                m.d.comb += eng.lane.eq(start_lane)
+            elif lanes == 1:
                 m.d.comb += [eng.column.eq(patch), eng.bin_valid.eq(bin_valid & en_eng)]
             else:
                 for j in range(lanes):

@@ -22,7 +22,7 @@ __all__ = ["INPUT", "LINE_BUFFER", "WINDOW", "FAST", "NMS", "GAUSSIAN", "MOMENTS
            "DECISION_MARGIN", "QUEUE_BUFFER", "QUEUE_READ_STAGES", "describe_delay", "timing",
            "ENGINE_LANES", "engine_ring", "engine_beats", "engine_result", "engine_free",
            "engine_latency", "engine_cycles", "engine_ready", "moments_latency",
-           "moments_centre_beats"]
+           "moments_centre_beats", "moments_delays", "moments_tag_delays"]
 
 #: Input register: clock cycles from the cycle in which the input accepts a beat (and decides
 #: that the pipeline advances) to the cycle in which the pipeline takes it (``hw/top.py``).
@@ -203,8 +203,10 @@ def moments_delays(config):
     The start is the beat holding column ``x - 15`` at ``start_stage``; the tag goes in at the
     moments' input (stage :data:`LINE_BUFFER`) with the beat that completes the disc of centre
     ``x``, :func:`moments_centre_beats` beats after the beat of ``x``, on lane ``x mod P``. The
-    count depends on ``x mod P`` only. A tuple of P counts; a configuration for which one is
-    negative (the tag would come before the start, at 4 and 8 lanes) raises ``ConfigError``.
+    count depends on ``x mod P`` only. A tuple of P counts. At 4 and 8 lanes they are
+    negative (the disc completes before the start), so the core takes the moments at the
+    moments' output instead, :func:`moments_tag_delays` en-cycles after the start (the
+    moments of every lane are computed in every beat; the tag only says which to use).
     """
     lanes = config.pixels_per_clock
     start = _stages(config)[0]
@@ -213,11 +215,16 @@ def moments_delays(config):
     for r in range(lanes):
         x = r + 16 * lanes                           # any x with x mod P = r, x >= 15
         out.append(x // lanes + k + LINE_BUFFER - ((x - START_OFFSET) // lanes + start))
-    if min(out) < 0:
-        from .config import ConfigError
-        raise ConfigError(f"pixels_per_clock must be 1 or 2, not {lanes} (the moments of a "
-                          f"keypoint would be tagged before its start)")
     return tuple(out)
+
+
+def moments_tag_delays(config):
+    """En-cycles from a keypoint's start to its moments at the moments' output, by
+    ``x mod P``: :func:`moments_delays` plus :func:`moments_latency`. Positive for every P
+    (the core relies on it at 4 and 8 lanes, where it tags the output)."""
+    out = tuple(d + moments_latency(config.pixels_per_clock) for d in moments_delays(config))
+    assert min(out) >= 1, out
+    return out
 
 
 def describe_delay(config):
@@ -330,6 +337,7 @@ def timing(config):
         "blur_delay": blur_delay, "bin_delay": bin_delay,
         "brief_in": brief_in, "start_stage": brief_in, "moments_delay": moments_delay,
         "moments_delays": delays, "bin_at": bin_at,
+        "moments_tags": moments_tag_delays(config) if lanes > 1 else None,
         "start_rows": rows, "line_rows": ENGINE_COLUMNS + rows,
         "flush": beyond + max(brief_in, candidate_stage) + 2,
     }
