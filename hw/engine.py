@@ -103,8 +103,10 @@ waits, so ``o_valid`` comes 266 cycles after the patch's last beat at any P
 and 8), the stages that read the quadrant, the ring base and the bin after the step is issued
 read copies delayed by as many cycles.
 
-A start in a cycle with ``busy`` = 1 or ``col_valid`` = 0 is ignored: the pool that owns the
-engine decides what happens to a keypoint no engine takes (stall or drop and count).
+A start in a cycle with ``busy`` = 1 or ``col_valid`` = 0 is ignored (with ``in_order``, only
+with ``busy`` = 1: a start without a beat takes the next valid beat as its start beat): the
+pool that owns the engine decides what happens to a keypoint no engine takes (stall or drop
+and count).
 """
 
 import numpy as np

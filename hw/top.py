@@ -1,4 +1,4 @@
-"""The accelerator: AXI4-Stream video in, keypoint records out (one or two pixels per clock).
+"""The accelerator: AXI4-Stream video in, keypoint records out (1, 2, 4 or 8 pixels per clock).
 
 Stages and their alignment follow ``docs/architecture.md``. Every stage of the pixel pipeline
 advances on one enable ``en`` (an accepted pixel or a flush step), so it has fixed latencies
@@ -9,6 +9,10 @@ With ``pixels_per_clock`` = 2 a beat holds two columns: ``pos[k]`` is then its l
 every 2-D stage has two lanes, and the differences from one lane are in ``docs/architecture.md``
 ("Two pixels per clock, built"): a keypoint starts with its lane, its bin comes after its
 capture (``late_bin``), and the stall is the next cycle's condition rather than a register.
+At 4 and 8 (``wide``; "Four and eight pixels per clock, built") the cell filter takes every
+lane of a beat, the keypoints of one beat start one a cycle while the stream waits, the
+moments are taken at their output, P / 2 CORDICs serve pairs of lanes and the engines set
+their evaluations up in start order.
 
 The enable is a register (a copy per group of stages), and so is the beat: the input
 (``VideoIn``) decides in one cycle what the pipeline does in the next, from a ``stall`` that

@@ -37,9 +37,7 @@ _BOOL_WORDS = {"true": True, "1": True, "yes": True, "on": True,
 
 #: Per field: the values the hardware generator builds, and what the other values still lack
 #: (the model runs them all). Widening what the hardware builds is an edit of this table.
-NOT_BUILT = {
-    "pixels_per_clock": ((1, 2, 4, 8), ""),
-}
+NOT_BUILT = {}   # empty: the generator builds every value the configuration accepts
 
 
 @dataclasses.dataclass(frozen=True)

@@ -400,13 +400,21 @@ class _Core:
         # keypoint's start beat, its band's last row and whether it survives the cell rule.
         self.queued, self.band_peak = [], 0
         rows, co = self.rows, self.co
+        # At four and eight lanes a beat queues a word of all its kept candidates: a list.
+        self.wide = lanes >= 4
         for f in self.frames:
             ky, kx, survive, _, peak = _keypoints(f.image, config)
             self.band_peak = max(self.band_peak, peak)
-            self.queued.append({(lane0(int(xx) + co), int(yy) + co):
-                                ((lane0(int(xx) - timing.START_OFFSET), int(yy) + self.desc),
-                                 int(yy) | (rows - 1), bool(s), int(xx))
-                                for yy, xx, s in zip(ky, kx, survive)})
+            words = {}
+            for yy, xx, s in zip(ky, kx, survive):
+                key = (lane0(int(xx) + co), int(yy) + co)
+                member = ((lane0(int(xx) - timing.START_OFFSET), int(yy) + self.desc),
+                          int(yy) | (rows - 1), bool(s), int(xx))
+                if self.wide:
+                    words.setdefault(key, []).append(member)
+                else:
+                    words[key] = member
+            self.queued.append(words)
         self.frame_index = 0                          # frame being received
 
         # -- state (all reset to zero, as the RTL's) --------------------------------------------
@@ -417,6 +425,8 @@ class _Core:
         self.queue = _BlockQueue(config.keypoint_queue_depth - 4)
         self.head_q = _HeadQueue()
         self.decision = None                          # (start, frame, band_last, survive, x)
+        self.done = set()                             # wide: the decision's members gone on
+        self.seq, self.started, self.last_setup = [0] * config.engines, 0, -1
         self.queue_peak = 0
         # Engines: beats still to copy (0: not copying), en-cycles until the bin (with lanes;
         # 0: none awaited), the cycle of the last beat and the lane, cycle from which free.
@@ -478,21 +488,40 @@ class _Core:
         # The engines matter only to a keypoint at the start stage.
         free = self._free_engines(cycle) if match else []
         copying = match and all(self._bound(k) for k in range(n_engines))
-        start = en and match and bool(free)
-        drop = en and match and not free and copying
         w_valid = bool(self.results) and self.results[0] == cycle
         room = self.used <= self.depth - 2
+        if self.wide:
+            # A start or drop in any cycle (the keypoints of a beat go one a cycle while the
+            # stream waits); a start needs a reserved beat.
+            start = match and bool(free) and room
+            drop = match and not free and copying
+        else:
+            start = en and match and bool(free)
+            drop = en and match and not free and copying
         # The cell filter: the candidate this beat queues, and the decision.
         cx, cy, cf = pos[self.C - 1]
         push = None
         if en and 0 <= cf < len(self.queued):
             push = self.queued[cf].get((cx, cy))
-            if push is not None:
+            if push is not None and self.wide:
+                push = ([(mm[0], cf, mm[1], mm[2], mm[3]) for mm in push], cf, push[0][1])
+            elif push is not None:
                 push = (push[0], cf, push[1], push[2], push[3])
         c_row = cy - self.co
         decision = self.decision
         decided = decision is not None and (c_row > decision[2] or c_row >= self.last_row)
-        leave = decided and (not decision[3] or head_q.w_rdy)
+        if self.wide:
+            # The word's survivors go into the head one a cycle, from the left.
+            remaining = [] if decision is None else [
+                j for j, mm in enumerate(decision[0]) if mm[3] and j not in self.done]
+            leave = decided and (not remaining or (len(remaining) == 1 and head_q.w_rdy))
+            into_head = decided and bool(remaining)
+            emitted = into_head and head_q.w_rdy
+            head_word = decision[0][remaining[0]] if into_head else None
+        else:
+            leave = decided and (not decision[3] or head_q.w_rdy)
+            into_head = decided and decision[3]
+            head_word = decision
         take = queue.reg is not None and (decision is None or leave)
         self.queue_peak = max(self.queue_peak,
                               queue.level + (decision is not None) + head_q.level)
@@ -505,6 +534,7 @@ class _Core:
         # -- clock edge -------------------------------------------------------------------------
         # Engines: the columns of this cycle, then the start (its first column).
         if en:
+            ready_now = []
             for k in range(n_engines):
                 if not self._bound(k):
                     continue
@@ -517,26 +547,37 @@ class _Core:
                     if bin_left[k] == 0:                # the bin's pulse, in this cycle
                         self.bin_cycle[k] = cycle
                 if not self._bound(k):
-                    since = timing.engine_ready(self.last_beat[k], self.bin_cycle[k])
-                    self.free_at[k] = since + timing.engine_free(lanes, self.engine_lane[k])
-                    self.results.append(since + timing.engine_result(lanes, self.engine_lane[k]))
+                    ready_now.append(k)
+            # At four and eight lanes the engines set up one a cycle, in start order.
+            for k in sorted(ready_now, key=lambda k: self.seq[k]):
+                since = timing.engine_ready(self.last_beat[k], self.bin_cycle[k])
+                if self.wide:
+                    since = self.last_setup = max(since, self.last_setup + 1)
+                self.free_at[k] = since + timing.engine_free(lanes, self.engine_lane[k])
+                self.results.append(since + timing.engine_result(lanes, self.engine_lane[k]))
         if start:
             k, column = free[0], head_q.reg[4] - timing.START_OFFSET
             self.engine_lane[k] = column % lanes
-            left[k] = timing.engine_beats(lanes, self.engine_lane[k]) - 1
+            self.seq[k], self.started = self.started, self.started + 1
+            # A start while the stream waits takes its beat, and enters its tag, with the
+            # next one.
+            late = int(not en)
+            left[k] = timing.engine_beats(lanes, self.engine_lane[k]) - 1 + late
             if lanes > 1:
-                bin_left[k] = self.bin_at[head_q.reg[4] % lanes]
+                bin_left[k] = self.bin_at[head_q.reg[4] % lanes] + late
         if w_valid:
             self.results.popleft()
         if en:
             pos.appendleft(beat)
-        into_head = decided and decision[3]
         got = queue.step(push is not None, push, take)
-        head_q.step(into_head, decision, start or drop)
+        head_q.step(into_head, head_word, start or drop)
         if take:
             self.decision = got
+            self.done = set()
         elif leave:
             self.decision = None
+        elif self.wide and emitted:
+            self.done.add(remaining[0])
         # Records.
         self.used += int(start or frame_done) - int(self.read_d)
         self.read_d = read is not None
@@ -549,10 +590,17 @@ class _Core:
 
         # -- stall: the pipeline's condition in the next cycle, on its next state ---------------
         engine_stall = False
+        if self.wide:
+            # Also while another keypoint of the beat comes after the head.
+            room = self.used <= self.depth - 2
         if self._head_at_start():
             nxt = self._free_engines(cycle + 1)
             engine_stall = ((not nxt and not all(self._bound(k) for k in range(n_engines)))
                             or (bool(nxt) and not room))
+            if self.wide and len(head_q.items) > 1:
+                sx, sy, sf = self.pos[self.S - 1]
+                second = head_q.items[1]
+                engine_stall = engine_stall or (second[0] == (sx, sy) and second[1] == sf)
         self.stall = engine_stall or (self.state == "Done" and not room)
         return read
 

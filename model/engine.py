@@ -12,7 +12,9 @@ row y at column x starts at beat index ``s = y * width + x`` (up to a constant).
 (``late_bin``), which the stream must move on for too: a keypoint is dropped when each of the
 ``engines`` keypoints started last is still within its capture or its wait, i.e. its start
 beat lies at most ``max(engine_beats - 1, bin_at)`` beats after theirs (``timing()['bin_at']``,
-by ``x mod P``).
+by ``x mod P``). At four and eight lanes several keypoints can start with one beat; they are
+taken in raster (column) order, one a clock while the stream waits, and the rule is the same
+(a keypoint of the same beat as the ones before it lies 0 beats after them).
 
 **Rule.** The survivors of the cell rule (``orbacc.model.cells.band_buffer``; the core starts
 a description only after the keypoint's band is decided) are taken in raster order. A

@@ -15,6 +15,11 @@ warm build is reused; ``--cold`` deletes the folder first to time a build from s
 
     python scripts/bench_sim.py                    # both simulators
     python scripts/bench_sim.py --sims verilator --cold
+    python scripts/bench_sim.py --lanes 1 8        # Verilator, VGA: pixels/s at P = 1 and 8
+
+With ``--lanes`` the script streams the VGA frame through the default core at each P on
+Verilator (lean driver, records checked against the model) and prints cycles/s and
+simulated pixels/s side by side, relative to the first P, with what limits it.
 """
 
 import argparse
@@ -115,6 +120,47 @@ def bench(sim, cold, baseline_cycles):
     return same
 
 
+def bench_lanes(lanes_list, cold):
+    """Verilator on the VGA astronaut at each P of ``lanes_list``; returns whether every run's
+    records equal the model's."""
+    _, _, frame, label = _setups()["verilator"]
+    found, reason = backends.simulator_available("verilator")
+    if not found:
+        print(f"verilator: skipped ({reason})")
+        return True
+    rows, ok = [], True
+    for lanes in lanes_list:
+        config = OrbConfig(pixels_per_clock=lanes)
+        build_dir = BUILD_ROOT / ("top-vga-verilator" if lanes == 1 else
+                                  f"top-vga-lanes{lanes}-verilator")
+        if cold:
+            shutil.rmtree(build_dir, ignore_errors=True)
+        t0 = time.perf_counter()
+        done = backends.run_frames([frame], config, "verilator", build_dir=build_dir,
+                                   names=[label], check=False)
+        wall = time.perf_counter() - t0
+        got = backends.features_from_beats(done.beats[0], config)
+        want = extract(frame, config)
+        same = got.records() == want.records() and got.footer == want.footer
+        ok &= same
+        m = done.metrics
+        pixels = frame.size / m["seconds"]
+        rows.append((lanes, m["cycles"], m["seconds"], m["cycles_per_second"], pixels, wall, same))
+    print(f"verilator, {label}, default core, lean driver (records checked against the model)")
+    print(f"  {'P':>2} {'cycles':>9} {'loop s':>7} {'cycles/s':>9} {'pixels/s':>10} "
+          f"{'x P=' + str(rows[0][0]):>7} {'run s':>6}  equal")
+    for lanes, cyc, sec, cps, pps, wall, same in rows:
+        print(f"  {lanes:>2} {cyc:>9,} {sec:>7.1f} {cps:>9,.0f} {pps:>10,.0f} "
+              f"{pps / rows[0][4]:>7.2f} {wall:>6.1f}  {same}")
+    first, last = rows[0], rows[-1]
+    if len(rows) > 1:
+        print(f"  limit: a cycle at P = {last[0]} costs {first[3] / last[3]:.1f}x one at P = "
+              f"{first[0]} (the simulator evaluates {last[0]} lanes of every stage, and "
+              f"tdata wider than 32 bits is written through a string), so pixels/s grow "
+              f"{last[4] / first[4]:.1f}x for {last[0] // first[0]}x the pixels a cycle")
+    return ok
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sims", nargs="+", default=list(runner.SIMULATORS),
@@ -122,7 +168,11 @@ def main(argv=None):
     parser.add_argument("--cold", action="store_true", help="delete the build folders first")
     parser.add_argument("--baseline-cycles", type=int, default=None,
                         help="cycles of each baseline (default 30000 Verilator, 1500 Icarus)")
+    parser.add_argument("--lanes", nargs="+", type=int, choices=(1, 2, 4, 8),
+                        help="Verilator only: the VGA frame at each of these pixels_per_clock")
     args = parser.parse_args(argv)
+    if args.lanes:
+        return 0 if bench_lanes(args.lanes, args.cold) else 1
     versions = runner.simulator_versions()
     print("versions: " + "; ".join(f"{k} {v}" for k, v in versions.items()))
     ok = True

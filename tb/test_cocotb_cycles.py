@@ -55,6 +55,10 @@ VERILATOR_CASES = {
     "rows": ("cells0", ["noise", "astronaut"], 0.9, 0.05),
     # Two pixels per clock: the densest frame, both gaps, the output's reservations.
     "lanes2": ("lanes2", ["lattice", "noise"], 0.7, 0.04),
+    # Four and eight: the lattice puts two and three keypoints in a beat, which start one a
+    # cycle while the stream waits; starts while the input starves.
+    "lanes4": ("lanes4", ["lattice", "noise"], 0.7, 0.04),
+    "lanes8": ("lanes8", ["lattice", "noise"], 0.7, 0.04),
     # Three levels: the resizers, the pixel and record queues, the merge; the densest frame
     # with the output held back, so that the merge's waits and the queues reach the input.
     "levels3": ("levels3", ["lattice"], 0.8, 0.05),
@@ -101,11 +105,13 @@ def test_verilator_explicit_sequences():
     _compare("verilator", "defaults", _stream(config, ["lattice"]), valid, ready)
 
 
-@pytest.mark.parametrize("config_name", ["defaults", "lanes2",
+@pytest.mark.parametrize("config_name", ["defaults", "lanes2", "lanes8",
+                                         pytest.param("lanes4", marks=pytest.mark.slow),
                                          pytest.param("levels2", marks=pytest.mark.slow)])
 def test_icarus_cycles_equal_model(config_name):
     """Both gaps at once on the densest frame (64 x 64: Icarus runs the core at a few hundred
-    cycles/s, so photographs are in the slow cases), at one and two pixels per clock."""
+    cycles/s, so photographs are in the slow cases), at one, two and eight pixels per clock
+    (four with -m slow)."""
     _require("icarus")
     config = OrbConfig(**{**SIZES["icarus"], **CONFIGS[config_name]})
     _compare("icarus", config_name, _stream(config, ["lattice"]),

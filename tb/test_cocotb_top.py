@@ -67,6 +67,9 @@ CONFIGS = {
     "blur-bins8": {"blur_before_fast": True, "angle_bins": 8},
     # Two pixels per clock (beats of two lanes): the records of one.
     "lanes2": {"pixels_per_clock": 2},
+    # Four and eight: several candidates and starts a beat.
+    "lanes4": {"pixels_per_clock": 4},
+    "lanes8": {"pixels_per_clock": 8},
     # A pyramid: every level's records in the model's order, the level footers.
     "levels2": {"levels": 2},
     "levels3": {"levels": 3},
@@ -74,9 +77,9 @@ CONFIGS = {
 
 #: Configurations of the default suite; the others are marked slow.
 DEFAULT_CONFIGS = {"verilator": ["defaults", "cells0", "fast12-sad-q10", "blur-bins8", "lanes2",
-                                 "levels3"],
+                                 "lanes4", "lanes8", "levels3"],
                    "icarus": ["defaults", "cells0", "fast12-sad-q10", "blur-bins8", "bins360",
-                              "lanes2", "levels2"]}
+                              "lanes2", "lanes4", "lanes8", "levels2"]}
 
 #: Frames of each Icarus case (a 64 x 64 frame costs 20-40 s there), chosen for keypoints
 #: under that configuration (a blurred FAST finds none in the photograph crops or the
@@ -93,6 +96,8 @@ ICARUS_FRAMES = {
     "fast12-sad-q10": ["noise"],
     "blur-bins8": ["noise"],
     "lanes2": ["astronaut", "lattice"],
+    "lanes4": ["lattice"],
+    "lanes8": ["astronaut", "noise"],
     "levels2": ["astronaut"],
     "levels3": ["astronaut"],
 }
@@ -239,11 +244,11 @@ def _config(sim, config_name):
     return OrbConfig(**{**SIZES[sim], **CONFIGS[config_name]})
 
 
-@pytest.mark.parametrize("lanes, levels", [(1, 1), (2, 1), (1, 4)],
-                         ids=["vga", "vga-lanes2", "vga-levels4"])
+@pytest.mark.parametrize("lanes, levels", [(1, 1), (2, 1), (8, 1), (1, 4)],
+                         ids=["vga", "vga-lanes2", "vga-lanes8", "vga-levels4"])
 def test_core_vga_photograph(record_property, lanes, levels):
-    """The astronaut at 640 x 480, default configuration, on Verilator, at one and two pixels
-    per clock and with four levels: every record and footer."""
+    """The astronaut at 640 x 480, default configuration, on Verilator, at one, two and eight
+    pixels per clock and with four levels: every record and footer."""
     _require("verilator")
     config = OrbConfig(pixels_per_clock=lanes, levels=levels)
     name = "vga" + (f"-lanes{lanes}" if lanes > 1 else "") + (f"-levels{levels}" if levels > 1 else "")
@@ -268,6 +273,9 @@ ODD_SIZES = {
     "defaults-96x80-camera": ({"width": 96, "height": 80}, "camera"),
     "sad-blur-112x72-noise": ({"width": 112, "height": 72, "score": "sad",
                                "blur_before_fast": True}, "noise"),
+    # Widths of whole beats that cells of 16 do not divide; heights no band divides.
+    "lanes4-100x75-astronaut": ({"width": 100, "height": 75, "pixels_per_clock": 4}, "astronaut"),
+    "lanes8-136x100-noise": ({"width": 136, "height": 100, "pixels_per_clock": 8}, "noise"),
 }
 
 

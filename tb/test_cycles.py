@@ -92,25 +92,39 @@ def test_cycles_match_rtl_on_malformed_frames():
         rtl_timeline(config, beats, footers, valid, ready)
 
 
-@pytest.mark.parametrize("changes,frames,valid_duty,ready_duty", [
-    ({}, ["camera", "noise"], 1.0, 1.0),
+@pytest.mark.parametrize("lanes,changes,frames,valid_duty,ready_duty", [
+    (2, {}, ["camera", "noise"], 1.0, 1.0),
     # two engines, which drop keypoints and hold the input while they wait for their bins;
     # tvalid gaps and backpressure
-    ({"engines": 2, **DENSE}, ["noise", "dots"], 0.7, 0.05),
-], ids=["free", "engines2-both"])
-def test_cycles_match_rtl_at_two_lanes(changes, frames, valid_duty, ready_duty):
-    """Two pixels per clock: beats of two columns, captures of 19 beats, the bins after the
-    captures, the stall of the next cycle; the model equal to the RTL on every cycle."""
-    config = OrbConfig(**{**BASE, **changes, "pixels_per_clock": 2})
+    (2, {"engines": 2, **DENSE}, ["noise", "dots"], 0.7, 0.05),
+    # Four and eight: the keypoints of a beat start one a cycle while the stream waits (the
+    # lattice puts two and three in a beat), starts while the input starves, evaluations set
+    # up in start order.
+    (4, {}, ["camera", "noise"], 1.0, 1.0),
+    (4, {"engines": 2, **DENSE}, ["noise", "dots"], 0.7, 0.05),
+    (8, {}, ["camera", "noise"], 1.0, 1.0),
+    (8, {"engines": 2, **DENSE}, ["noise", "dots"], 0.7, 0.05),
+    pytest.param(8, DENSE, ["dots"], 0.5, 0.3, marks=pytest.mark.slow),
+], ids=["2-free", "2-engines2-both", "4-free", "4-engines2-both", "8-free", "8-engines2-both",
+        "8-dots-both"])
+def test_cycles_match_rtl_with_lanes(lanes, changes, frames, valid_duty, ready_duty):
+    """P pixels per clock: beats of P columns, captures of 19, 10 or 5-6 beats, the bins
+    after the captures, the stall of the next cycle; the model equal to the RTL on every
+    cycle."""
+    config = OrbConfig(**{**BASE, **changes, "pixels_per_clock": lanes})
     images = {**FRAMES, "dots": _dots()}
-    beats = [b for name in frames for b in video.beats_of(images[name], 2)]
+    beats = [b for name in frames for b in video.beats_of(images[name], lanes)]
     valid, ready = cycles.duty(valid_duty, 21), cycles.duty(ready_duty, 22)
     model = cycles.simulate(beats, config, valid, ready)
     assert (model.inputs, model.outputs, model.stalls, model.peaks) == \
         rtl_timeline(config, beats, len(frames), valid, ready)
     if valid_duty == 1.0 and ready_duty == 1.0:
         # Back to back without backpressure: the frame's beats, its flush and frame_done.
-        assert model.inputs[W * H // 2] - model.inputs[0] == cycles.frame_period(config)
+        # At four and eight a beat waits a cycle for each keypoint that starts with it
+        # behind another (or for an engine): at most a cycle per record of the frame.
+        extra = model.inputs[W * H // lanes] - model.inputs[0] - cycles.frame_period(config)
+        records = sum(1 for c, footer in model.outputs if not footer and c < model.inputs[-1])
+        assert extra == 0 if lanes < 4 else 0 <= extra <= records
 
 
 def test_frame_period_without_stalls_is_pixels_plus_flush():

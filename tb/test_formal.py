@@ -37,9 +37,10 @@ def test_proof(proof, workdir):
         assert failed == {proof.false_name}, result.summary()
 
 
-@pytest.mark.parametrize("lanes", [1, 2])
+@pytest.mark.parametrize("lanes", [1, 2, 4, 8])
 def test_no_combinational_handshake_paths(workdir, lanes):
-    """Also at two pixels per clock, where the stall is computed in the cycle it is used."""
+    """Also at two, four and eight pixels per clock, where the stall is computed in the cycle
+    it is used (and at four and eight from the head queue's next state)."""
     config = proofs.cells.CONFIG.replace(pixels_per_clock=lanes)
     ok, _seconds, log = proofs.structural_check(workdir / f"structural{lanes}", config)
     assert ok, log

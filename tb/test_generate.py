@@ -105,7 +105,7 @@ def test_generate_name_and_memories(tmp_path, capsys):
 @pytest.mark.parametrize("bad,message", [
     (["--set", "gaussian=float"], "floating-point reference only"),
     (["--set", "angle_bins=none"], "floating-point reference only"),
-    (["--set", "pixels_per_clock=4"], "not built yet"),
+    (["--set", "pixels_per_clock=2", "levels=2"], "pixels_per_clock must be 1 with levels=2"),
     (["--set", "fast_arc=20"], "fast_arc must be"),
     (["--name", "2cores"], "name must be a Verilog identifier"),
     (["--name", "wire"], "must not be a Verilog keyword"),

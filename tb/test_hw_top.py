@@ -4,6 +4,8 @@ Small frames (64 x 64, border 21) because the Python simulator runs about 600 cy
 full core; the cocotb regressions run larger frames on Icarus and Verilator.
 """
 
+import sys
+
 import numpy as np
 import pytest
 import skimage.data
@@ -76,6 +78,10 @@ async def drive(ctx, dut, beats, footers, valid=lambda c: True, ready=lambda c: 
 
 
 def simulate(top, bench):
+    # amaranth.sim compiles a memory write as one Python expression per bit of the word: the
+    # raw line buffer of 54 rows at eight lanes (3,456 bits) nests deeper than Python's default
+    # limit of 1,000 allows the compiler.
+    sys.setrecursionlimit(max(sys.getrecursionlimit(), 20000))
     sim = Simulator(top)
     sim.add_clock(1e-8)
     sim.add_testbench(bench)
@@ -126,8 +132,18 @@ def check(config, names, also=None, **kwargs):
     # waits for the bins drop keypoints (orbacc.model.engine's rule at two lanes).
     ({"pixels_per_clock": 2}, ["camera", "astronaut", "noise"]),
     ({"pixels_per_clock": 2, "engines": 2, "cell_size": 32}, ["camera", "noise"]),
+    # Four and eight: up to two and four candidates a beat, the keypoints of a beat starting
+    # one a cycle; with a beat across two cells (eight lanes, and four with the blur first,
+    # whose candidate offset is 7), two engines that drop, bands of 32 rows.
+    ({"pixels_per_clock": 4}, ["camera", "astronaut", "noise"]),
+    ({"pixels_per_clock": 8}, ["camera", "astronaut", "noise"]),
+    ({"pixels_per_clock": 4, "engines": 2, "cell_size": 32}, ["camera", "noise"]),
+    ({"pixels_per_clock": 8, "engines": 2, "cell_size": 32}, ["noise"]),
+    pytest.param({"pixels_per_clock": 4, "blur_before_fast": True, "threshold_low": 4,
+                  "threshold_high": 12}, ["noise", "astronaut"], marks=pytest.mark.slow),
 ], ids=["default", "bins32-sad", "blur-arc12", "cells0-q10", "overflow", "cells32-late-starts",
-        "lanes2", "lanes2-engines2"])
+        "lanes2", "lanes2-engines2", "lanes4", "lanes8", "lanes4-engines2", "lanes8-engines2",
+        "lanes4-blur"])
 def test_top_bit_exact(changes, names):
     check(OrbConfig(**{**BASE, **changes}), names)
 

@@ -351,7 +351,7 @@ def test_bad_target():
 @pytest.mark.parametrize("fields, message", [
     ({"gaussian": "float"}, "gaussian='float' is for the floating-point reference only"),
     ({"angle_bins": None}, "angle_bins=None is for the floating-point reference only"),
-    ({"pixels_per_clock": 4}, "pixels_per_clock=4 is not built yet"),
+    ({"pixels_per_clock": 2, "levels": 2}, "pixels_per_clock must be 1 with levels=2"),
 ])
 def test_config_not_buildable(tmp_path, monkeypatch, fields, message):
     _forbid_tools(monkeypatch)
