@@ -105,13 +105,15 @@ def test_verilator_explicit_sequences():
     _compare("verilator", "defaults", _stream(config, ["lattice"]), valid, ready)
 
 
-@pytest.mark.parametrize("config_name", ["defaults", "lanes2", "lanes8",
+@pytest.mark.parametrize("config_name", ["defaults", "lanes2",
                                          pytest.param("lanes4", marks=pytest.mark.slow),
+                                         pytest.param("lanes8", marks=pytest.mark.slow),
                                          pytest.param("levels2", marks=pytest.mark.slow)])
 def test_icarus_cycles_equal_model(config_name):
     """Both gaps at once on the densest frame (64 x 64: Icarus runs the core at a few hundred
-    cycles/s, so photographs are in the slow cases), at one, two and eight pixels per clock
-    (four with -m slow)."""
+    cycles/s, so photographs are in the slow cases), at one and two pixels per clock (four
+    and eight, minutes each there, with -m slow; Verilator and amaranth.sim hold them in the
+    default suite)."""
     _require("icarus")
     config = OrbConfig(**{**SIZES["icarus"], **CONFIGS[config_name]})
     _compare("icarus", config_name, _stream(config, ["lattice"]),
@@ -128,19 +130,23 @@ def test_icarus_cycles_photographs(case):
              cycles.duty(vd, 7), cycles.duty(rd, 8))
 
 
-@pytest.mark.parametrize("sim", ["verilator", pytest.param("icarus", marks=pytest.mark.slow)])
-def test_cli_cycles_rtl_writes_the_models_file(tmp_path, monkeypatch, sim):
+@pytest.mark.parametrize("sim, lanes", [
+    ("verilator", 1), ("verilator", 2), ("verilator", 4), ("verilator", 8),
+    pytest.param("icarus", 1, marks=pytest.mark.slow)])
+def test_cli_cycles_rtl_writes_the_models_file(tmp_path, monkeypatch, sim, lanes):
     """``orbacc cycles --backend verilator|icarus`` and ``--backend model``: byte-identical
-    JSON."""
+    JSON, at 1, 2, 4 and 8 pixels per clock on Verilator."""
     from orbacc.sim import cli
 
     _require(sim)
-    config = OrbConfig(**SIZES[sim])
+    fields = {**SIZES[sim], "pixels_per_clock": lanes}
+    config = OrbConfig(**fields)
     image = tmp_path / "lattice.png"
     cv2.imwrite(str(image), make_frame("lattice", config))
+    name = "defaults" if lanes == 1 else f"lanes{lanes}"
     monkeypatch.setattr(backends, "core_build_dir",
-                        lambda config, sim: BUILD_ROOT / f"top-defaults-{sim}")
-    args = [str(image), "--set", *(f"{k}={v}" for k, v in SIZES[sim].items()),
+                        lambda config, sim: BUILD_ROOT / f"top-{name}-{sim}")
+    args = [str(image), "--set", *(f"{k}={v}" for k, v in fields.items()),
             "--valid-duty", "0.9", "--valid-seed", "4", "--ready-duty", "0.3", "--ready-seed",
             "5", "--frames", "2"]
     out = {}

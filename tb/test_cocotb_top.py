@@ -70,6 +70,10 @@ CONFIGS = {
     # Four and eight: several candidates and starts a beat.
     "lanes4": {"pixels_per_clock": 4},
     "lanes8": {"pixels_per_clock": 8},
+    # Icarus evaluates the wide cores' LUT-RAM patch rings slowly (a 64 x 64 frame at eight
+    # lanes with eight engines took 9 minutes there): two engines, which also drop.
+    "lanes4-engines2": {"pixels_per_clock": 4, "engines": 2},
+    "lanes8-engines2": {"pixels_per_clock": 8, "engines": 2},
     # A pyramid: every level's records in the model's order, the level footers.
     "levels2": {"levels": 2},
     "levels3": {"levels": 3},
@@ -79,7 +83,7 @@ CONFIGS = {
 DEFAULT_CONFIGS = {"verilator": ["defaults", "cells0", "fast12-sad-q10", "blur-bins8", "lanes2",
                                  "lanes4", "lanes8", "levels3"],
                    "icarus": ["defaults", "cells0", "fast12-sad-q10", "blur-bins8", "bins360",
-                              "lanes2", "lanes4", "lanes8", "levels2"]}
+                              "lanes2", "lanes4-engines2", "lanes8-engines2", "levels2"]}
 
 #: Frames of each Icarus case (a 64 x 64 frame costs 20-40 s there), chosen for keypoints
 #: under that configuration (a blurred FAST finds none in the photograph crops or the
@@ -97,7 +101,9 @@ ICARUS_FRAMES = {
     "blur-bins8": ["noise"],
     "lanes2": ["astronaut", "lattice"],
     "lanes4": ["lattice"],
-    "lanes8": ["astronaut", "noise"],
+    "lanes8": ["noise"],
+    "lanes4-engines2": ["astronaut"],
+    "lanes8-engines2": ["noise"],
     "levels2": ["astronaut"],
     "levels3": ["astronaut"],
 }

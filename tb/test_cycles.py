@@ -100,7 +100,7 @@ def test_cycles_match_rtl_on_malformed_frames():
     # Four and eight: the keypoints of a beat start one a cycle while the stream waits (the
     # lattice puts two and three in a beat), starts while the input starves, evaluations set
     # up in start order.
-    (4, {}, ["camera", "noise"], 1.0, 1.0),
+    pytest.param(4, {}, ["camera", "noise"], 1.0, 1.0, marks=pytest.mark.slow),
     (4, {"engines": 2, **DENSE}, ["noise", "dots"], 0.7, 0.05),
     (8, {}, ["camera", "noise"], 1.0, 1.0),
     (8, {"engines": 2, **DENSE}, ["noise", "dots"], 0.7, 0.05),

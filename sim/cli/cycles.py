@@ -44,7 +44,7 @@ def register_cycle_backend(name, run, help):
 def cycles_document(timeline, config, image, source, args):
     """Return the JSON document of one ``cycles`` run: the same for every backend."""
     footers = [c for c, last in timeline.outputs if last]
-    frame_inputs = config.width * config.height
+    frame_inputs = config.width * config.height // config.pixels_per_clock     # beats a frame
     return {
         "config": config.to_dict(),
         "image": {"width": int(image.shape[1]), "height": int(image.shape[0]), "source": source},

@@ -458,7 +458,8 @@ def run_cycles(beats, config, sim="verilator", valid=None, ready=None, *, build_
     _check_config(config)
     if sim not in SIMULATORS:
         raise ValueError(f"Simulator must be one of {', '.join(SIMULATORS)}, not {sim!r}")
-    rows = np.asarray(beats, dtype=np.int64).reshape(-1, 3)
+    # Unsigned: a beat of eight pixels is a 64-bit word.
+    rows = np.asarray(beats, dtype=np.uint64).reshape(-1, 3)
     if not len(rows):
         raise ValueError("no beat to run")
     footers = sum(f.complete for f in video.frames([tuple(b) for b in rows.tolist()], config))

@@ -602,10 +602,11 @@ class HeadQueueProof(Elaboratable):
     ``w_rdy`` while it holds fewer than 3; ``r_data`` is the oldest word whenever ``r_rdy`` (from
     the cycle after its write), ``n_data`` the second oldest whenever ``n_rdy``."""
 
-    def __init__(self, config=CONFIG, false_property=False):
+    def __init__(self, config=CONFIG, false_property=False, ahead=False):
         _queue, shape = _cells_queues(config)
         self.width = len(shape.w_data)
-        self.queue = _HeadQueue(self.width)
+        self.queue = _HeadQueue(self.width, ahead=ahead)
+        self.ahead = ahead
         self.false_property = false_property
         self.names = {}
 
@@ -627,6 +628,16 @@ class HeadQueueProof(Elaboratable):
                   "head queue: n_data is the second oldest word")
         p.asserts(~probe["held2"] | (probe["word2"] == mq.entry(2)),
                   "invariant: the third word is the third oldest")
+        if self.ahead:
+            # At four and eight lanes the start stage reads the next cycle's head and second.
+            was = {}
+            for n in ("r_rdy", "r_data", "n_rdy", "n_data"):
+                was[n] = Signal.like(getattr(q, n), name=f"was_{n}_next")
+                m.d.sync += was[n].eq(getattr(q, f"{n}_next"))
+            p.asserts((q.r_rdy == was["r_rdy"]) & (~q.r_rdy | (q.r_data == was["r_data"])),
+                      "head queue: r_data_next, r_rdy_next are the next cycle's r_data, r_rdy")
+            p.asserts((q.n_rdy == was["n_rdy"]) & (~q.n_rdy | (q.n_data == was["n_data"])),
+                      "head queue: n_data_next, n_rdy_next are the next cycle's n_data, n_rdy")
         p.covers(push & pop & (level == 2), "a write and a pop with two words")
         p.covers(level == 3, "head queue full")
         if self.false_property:

@@ -89,6 +89,10 @@ PROOFS = [
           "the head queue (_HeadQueue, 21 bits) alone, inputs free: level counts the words, "
           "w_rdy below 3, r_data the oldest from the cycle after its write, n_data the second "
           "oldest (k-induction, unbounded)"),
+    Proof("head_queue_ahead", lambda: cells.HeadQueueProof(ahead=True), "prove", 2, "PASS",
+          "the head queue with its next-cycle outputs (four and eight pixels per clock): the "
+          "head_queue properties, and r_data_next / n_data_next (with their rdy) equal the "
+          "next cycle's r_data / n_data (k-induction, unbounded)"),
     Proof("head_queue_cover", lambda: cells.HeadQueueProof(), "cover", 6, "PASS",
           "reachability: a write and a pop with two words, the head queue full"),
     Proof("head_queue_false", lambda: cells.HeadQueueProof(false_property=True), "bmc", 4,
