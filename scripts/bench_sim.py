@@ -145,19 +145,26 @@ def bench_lanes(lanes_list, cold):
         ok &= same
         m = done.metrics
         pixels = frame.size / m["seconds"]
-        rows.append((lanes, m["cycles"], m["seconds"], m["cycles_per_second"], pixels, wall, same))
+        base, _ = backends.simulator_baseline(config, "verilator", build_dir=build_dir,
+                                              cycles=30000)
+        rows.append((lanes, m["cycles"], m["seconds"], m["cycles_per_second"], pixels, wall, same,
+                     base["simulator_alone"]))
     print(f"verilator, {label}, default core, lean driver (records checked against the model)")
     print(f"  {'P':>2} {'cycles':>9} {'loop s':>7} {'cycles/s':>9} {'pixels/s':>10} "
-          f"{'x P=' + str(rows[0][0]):>7} {'run s':>6}  equal")
-    for lanes, cyc, sec, cps, pps, wall, same in rows:
+          f"{'x P=' + str(rows[0][0]):>7} {'alone/s':>9} {'run s':>6}  equal")
+    for lanes, cyc, sec, cps, pps, wall, same, alone in rows:
         print(f"  {lanes:>2} {cyc:>9,} {sec:>7.1f} {cps:>9,.0f} {pps:>10,.0f} "
-              f"{pps / rows[0][4]:>7.2f} {wall:>6.1f}  {same}")
+              f"{pps / rows[0][4]:>7.2f} {alone:>9,.0f} {wall:>6.1f}  {same}")
+    print("  (alone/s: cycles/s of the simulator with a constant pixel and no Python per cycle)")
     first, last = rows[0], rows[-1]
     if len(rows) > 1:
+        beats = frame.size // last[0]
         print(f"  limit: a cycle at P = {last[0]} costs {first[3] / last[3]:.1f}x one at P = "
-              f"{first[0]} (the simulator evaluates {last[0]} lanes of every stage, and "
-              f"tdata wider than 32 bits is written through a string), so pixels/s grow "
-              f"{last[4] / first[4]:.1f}x for {last[0] // first[0]}x the pixels a cycle")
+              f"{first[0]} in the loop and {first[7] / last[7]:.1f}x with the simulator alone "
+              f"(it evaluates {last[0]} lanes of every stage and {last[0]}-lane engine rings), "
+              f"and the frame takes {last[1]:,} cycles for its {beats:,} beats (the engines "
+              f"hold the input), so pixels/s change {last[4] / first[4]:.2f}x for "
+              f"{last[0] // first[0]}x the pixels a beat")
     return ok
 
 

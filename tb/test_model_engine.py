@@ -78,3 +78,42 @@ def test_footer_counts_the_dropped_and_the_records_leave_them_out():
     assert few.footer["keypoints"] + few.footer["dropped"] == many.footer["keypoints"]
     kept = {(int(a), int(b)) for a, b in zip(few.y, few.x)}
     assert kept < {(int(a), int(b)) for a, b in zip(many.y, many.x)}
+
+
+def _pool_lanes(y, x, config):
+    """The pool at P lanes, beat by beat: an engine is bound from its start beat (the beat of
+    column x - 15) for max(engine_beats - 1, bin_at) beats (its capture, then its wait for the
+    bin); a keypoint that finds every engine bound is dropped. Keypoints of one beat come in
+    column order, one after the other."""
+    from orbacc.model import timing
+
+    lanes, t = config.pixels_per_clock, timing.timing(config)
+    bound_until = [-1] * config.engines
+    keep = []
+    for yy, xx in zip(y, x):
+        first = int(yy) * config.width + int(xx) - timing.START_OFFSET
+        beat, lane = divmod(first, lanes)
+        span = max(timing.engine_beats(lanes, lane) - 1, t["bin_at"][int(xx) % lanes])
+        free = [k for k in range(config.engines) if bound_until[k] < beat]
+        if free:
+            bound_until[free[0]] = beat + span
+        keep.append(bool(free))
+    return np.array(keep, bool)
+
+
+@pytest.mark.parametrize("lanes", [2, 4, 8])
+@pytest.mark.parametrize("engines", [1, 2, 8])
+def test_random_rows_equal_the_pool_with_lanes(lanes, engines):
+    """Up to P/2 keypoints a beat (two columns apart, as NMS leaves them): the model's rule at
+    P lanes is the pool's, and it drops some."""
+    config = OrbConfig(width=W, height=128, border=21, engines=engines, pixels_per_clock=lanes)
+    rng = np.random.default_rng(100 * lanes + engines)
+    dropped = 0
+    for _ in range(20):
+        grid = rng.random((6, W // 2)) < rng.uniform(0.05, 0.6)
+        y, x = np.nonzero(grid)
+        y, x = y + 30, 2 * x + (y % 2)
+        got = engine.started(y, x, config)
+        assert got.tolist() == _pool_lanes(y, x, config).tolist()
+        dropped += int((~got).sum())
+    assert dropped > 0
