@@ -396,16 +396,30 @@ class Cells(wiring.Component):
                     m.d.comb += lowest.eq(j)
             picked = Array(Cat(ln[1:]) for ln in lanes)[lowest]
             single = Signal(name="decision_single")
+            # A survivor goes into the head through a register (``stage``): the start stage
+            # reads the word written into the head in the same cycle (``a_*``, ``b_*``), so
+            # the decision's flag lookup, lane search and column sum stay off that path.
+            st_valid = Signal(name="stage_valid")
+            st_word = Signal(width, name="stage_word", reset_less=True)
+            st_free = Signal(name="stage_free")
+            emit = Signal(name="decision_emit")
             m.d.comb += [
                 single.eq((remaining & (remaining - 1)) == 0),
                 survive.eq(remaining.any()),
-                leave.eq(d_valid & decided & (~survive | (single & kh.w_rdy))),
-                kh.w_en.eq(d_valid & decided & survive),
-                kh.w_data.eq(Cat((d_x + lowest)[:c.x_bits], d_y, picked)),
+                st_free.eq(~st_valid | kh.w_rdy),
+                leave.eq(d_valid & decided & (~survive | (single & st_free))),
+                emit.eq(d_valid & decided & survive & st_free),
+                kh.w_en.eq(st_valid),
+                kh.w_data.eq(st_word),
             ]
+            with m.If(emit):
+                m.d.sync += [st_valid.eq(1),
+                             st_word.eq(Cat((d_x + lowest)[:c.x_bits], d_y, picked))]
+            with m.Elif(kh.w_rdy):
+                m.d.sync += st_valid.eq(0)
             with m.If(take):
                 m.d.sync += d_done.eq(0)
-            with m.Elif(kh.w_en & kh.w_rdy):
+            with m.Elif(emit):
                 m.d.sync += d_done.eq(d_done | (Const(1, slots) << lowest)[:slots])
         m.d.comb += [
             band_last.eq(d_y | (c.band_rows - 1)),
@@ -434,7 +448,7 @@ class Cells(wiring.Component):
         # in one cycle were the filter's longest path on ECP5 (and the peak is read only once
         # the queue has long been empty).
         level = Signal.like(self.peak_queue, name="queue_level")
-        m.d.sync += level.eq(kq.level + d_valid + kh.level)
+        m.d.sync += level.eq(kq.level + d_valid + kh.level + (st_valid if slots > 1 else 0))
         with m.If(level > self.peak_queue):
             m.d.sync += self.peak_queue.eq(level)
         return m

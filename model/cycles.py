@@ -426,6 +426,7 @@ class _Core:
         self.head_q = _HeadQueue()
         self.decision = None                          # (start, frame, band_last, survive, x)
         self.done = set()                             # wide: the decision's members gone on
+        self.stage = None                             # wide: the survivor on its way to the head
         self.seq, self.started, self.last_setup = [0] * config.engines, 0, -1
         self.queue_peak = 0
         # Engines: beats still to copy (0: not copying), en-cycles until the bin (with lanes;
@@ -512,19 +513,23 @@ class _Core:
         decided = decision is not None and (c_row > decision[2] or c_row >= self.last_row)
         if self.wide:
             # The word's survivors go into the head one a cycle, from the left.
+            # The word's survivors go into the head one a cycle, from the left, through a
+            # register (``stage``).
             remaining = [] if decision is None else [
                 j for j, mm in enumerate(decision[0]) if mm[3] and j not in self.done]
-            leave = decided and (not remaining or (len(remaining) == 1 and head_q.w_rdy))
-            into_head = decided and bool(remaining)
-            emitted = into_head and head_q.w_rdy
-            head_word = decision[0][remaining[0]] if into_head else None
+            stage_free = self.stage is None or head_q.w_rdy
+            leave = decided and (not remaining or (len(remaining) == 1 and stage_free))
+            emitted = decided and bool(remaining) and stage_free
+            into_head, head_word = self.stage is not None, self.stage
+            written = into_head and head_q.w_rdy
         else:
             leave = decided and (not decision[3] or head_q.w_rdy)
             into_head = decided and decision[3]
             head_word = decision
         take = queue.reg is not None and (decision is None or leave)
         self.queue_peak = max(self.queue_peak,
-                              queue.level + (decision is not None) + head_q.level)
+                              queue.level + (decision is not None) + head_q.level
+                              + (self.stage is not None))
         # Records.
         read = out.reg if out.reg is not None and ready else None
         write_footer = self.pending and self.outstanding == 0 and not w_valid and not frame_done
@@ -578,6 +583,11 @@ class _Core:
             self.decision = None
         elif self.wide and emitted:
             self.done.add(remaining[0])
+        if self.wide:
+            if emitted:
+                self.stage = decision[0][remaining[0]]
+            elif written:
+                self.stage = None
         # Records.
         self.used += int(start or frame_done) - int(self.read_d)
         self.read_d = read is not None
