@@ -337,20 +337,23 @@ def test_core_icarus_unpruned(record_property):
 
 # -- the backend and its helpers --------------------------------------------------------------
 
-def test_cli_detect_verilator_equals_model(tmp_path, monkeypatch, capsys):
-    """``orbacc detect --backend verilator`` writes the model's keypoints and footer."""
+@pytest.mark.parametrize("config_name", ["defaults", "lanes8"])
+def test_cli_detect_verilator_equals_model(tmp_path, monkeypatch, capsys, config_name):
+    """``orbacc detect --backend verilator`` writes the model's keypoints and footer (also at
+    eight pixels per clock)."""
     import json
 
     from orbacc.sim import cli
 
     _require("verilator")
-    config = _config("verilator", "defaults")
+    config = _config("verilator", config_name)
     image = tmp_path / "camera.png"
     cv2.imwrite(str(image), make_frame("camera", config))
-    # The build of test_core_matches_model[verilator-defaults] (warm when that ran first).
+    # The build of test_core_matches_model[verilator-<config>] (warm when that ran first).
     monkeypatch.setattr(backends, "core_build_dir",
-                        lambda config, sim: BUILD_ROOT / f"top-defaults-{sim}")
-    size = ["--set", f"width={config.width}", f"height={config.height}"]
+                        lambda config, sim: BUILD_ROOT / f"top-{config_name}-{sim}")
+    size = ["--set", f"width={config.width}", f"height={config.height}",
+            f"pixels_per_clock={config.pixels_per_clock}"]
     out = {}
     for backend in ("verilator", "model"):
         out[backend] = tmp_path / f"{backend}.json"
@@ -359,7 +362,8 @@ def test_cli_detect_verilator_equals_model(tmp_path, monkeypatch, capsys):
     rtl, model = (json.loads(out[b].read_text()) for b in ("verilator", "model"))
     assert rtl["keypoints"] == model["keypoints"] and rtl["footer"] == model["footer"]
     assert rtl["config"] == model["config"] and rtl["image"] == model["image"]
-    assert rtl["extras"]["simulation"]["cycles"] >= config.width * config.height
+    assert (rtl["extras"]["simulation"]["cycles"]
+            >= config.width * config.height // config.pixels_per_clock)
 
 
 def test_cli_build_failure_is_one_line(tmp_path, monkeypatch, capsys):
