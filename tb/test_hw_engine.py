@@ -543,3 +543,70 @@ def test_lanes_verilog(tmp_path, monkeypatch, lanes):
     path.write_text(text)
     monkeypatch.setattr(hwsim, "LINT_WAIVERS", _WAIVERS)
     hwsim.lint(path)
+
+
+@pytest.mark.parametrize("lanes", [4, 8])
+def test_lanes_in_order(photos, lanes):
+    """in_order (the pool's engines at four and eight lanes): a start in a cycle without a beat
+    takes the next valid beat as its start beat; the evaluation is set up only with ``go``,
+    and ``o_valid`` follows ``setup`` by a fixed count; every descriptor is its patch's, in the
+    bin of its late pulse."""
+    bins = 32
+    rng = np.random.default_rng(900 + lanes)
+    dut = BriefEngine(_lane_config(bins, lanes), late_bin=True, in_order=True)
+    wanted = _lane_starts(bins, lanes, rng, rounds=2)
+    band = _bands(photos, 600 * lanes * (len(wanted) + 1), rng)
+    w = band.shape[1]
+    beats = w // lanes
+    packed = [sum(_pack(band[:, b * lanes + j]) << (j * 8 * SIDE) for j in range(lanes))
+              for b in range(beats)]
+    starts, outputs, setups, beatless = [], [], [], []
+
+    async def bench(ctx):
+        todo = list(wanted)
+        cycle, beat, bin_at = 0, 0, {}
+        while (todo and beat < beats) or len(outputs) < len(starts):
+            valid = beat < beats and rng.random() >= 0.3
+            want = (bool(todo) and not ctx.get(dut.busy) and beat * lanes + todo[0][1] + SIDE <= w
+                    and rng.random() < 0.5)
+            ctx.set(dut.col_valid, int(valid))
+            ctx.set(dut.column.as_value(), packed[beat] if valid else
+                    int(rng.integers(0, 1 << 62)) * int(rng.integers(0, 1 << 62)))
+            ctx.set(dut.start, int(want))
+            ctx.set(dut.lane, todo[0][1] if want else int(rng.integers(lanes)))
+            due = bin_at.pop(cycle, None)
+            ctx.set(dut.bin, due if due is not None else int(rng.integers(bins)))
+            ctx.set(dut.bin_valid, int(due is not None))
+            ctx.set(dut.go, int(rng.random() < 0.3))
+            if ctx.get(dut.setup):
+                setups.append(cycle)
+            if want:
+                b, lane = todo.pop(0)
+                bin_at[cycle + int(rng.integers(1, 40))] = b
+                # The start beat: this one if it is valid, else the next valid one, which is
+                # the same index (the stream has not moved on).
+                starts.append((beat, lane, b))
+                if not valid:
+                    beatless.append(cycle)
+            if valid:
+                beat += 1
+            await ctx.tick()
+            cycle += 1
+            if ctx.get(dut.o_valid):
+                outputs.append((cycle, ctx.get(dut.descriptor).to_bytes(PAIRS // 8, "little"),
+                                ctx.get(dut.o_bin)))
+            assert cycle < 2000 * (len(wanted) + 2) + 4 * beats, "the engine stopped"
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-6)
+    sim.add_testbench(bench)
+    sim.run()
+    assert beatless, "no start came without a beat"
+    assert len(outputs) == len(setups) == len(starts) == len(wanted)
+    xs = np.array([beat * lanes + lane + R for beat, lane, _ in starts])
+    want = model.describe_binned(band, np.full(len(xs), R), xs, [b for *_, b in starts], bins)
+    for (beat, lane, b), (_, got, o_bin), row in zip(starts, outputs, want):
+        assert o_bin == b and got == row.tobytes(), f"start beat {beat} lane {lane} bin {b}"
+    # o_valid a fixed count after the setup: ENGINE_RESULT cycles count from the ready cycle
+    # (engine_ready), and an evaluation is set up in the cycle after it at the earliest.
+    assert {t - s for (t, *_), s in zip(outputs, setups)} == {timing.ENGINE_RESULT - 1}
