@@ -74,9 +74,10 @@ def test_structural_check_rejects_a_ready_path(workdir):
 @pytest.mark.parametrize("mutant", mutants.MUTANTS, ids=lambda m: m.name)
 def test_mutant_is_caught(mutant, workdir):
     cls = mutants.load(mutant)
-    if cls is None:
-        pytest.skip(f"hw/{mutant.file}.py changed: update the text of mutant {mutant.name} "
-                    f"in tb/formal/mutants.py")
+    # A mutant whose text the source no longer holds would test nothing: a failure, not a
+    # skip (four of them had gone quiet when hw/cells.py took the wide lanes).
+    assert cls is not None, (f"hw/{mutant.file}.py changed: update the text of mutant "
+                             f"{mutant.name} in tb/formal/mutants.py")
     proof = next(p for p in proofs.PROOFS if p.name == mutant.proof)
     with mutants.patched(mutant, cls):
         result = proofs.run_proof(proof, workdir / f"mutant_{mutant.name}")
