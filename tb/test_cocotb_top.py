@@ -83,7 +83,7 @@ CONFIGS = {
 DEFAULT_CONFIGS = {"verilator": ["defaults", "cells0", "fast12-sad-q10", "blur-bins8", "lanes2",
                                  "lanes4", "lanes8", "levels3"],
                    "icarus": ["defaults", "cells0", "fast12-sad-q10", "blur-bins8", "bins360",
-                              "lanes2", "lanes4-engines2", "lanes8-engines2", "levels2"]}
+                              "lanes2", "lanes4-engines2", "levels2"]}
 
 #: Frames of each Icarus case (a 64 x 64 frame costs 20-40 s there), chosen for keypoints
 #: under that configuration (a blurred FAST finds none in the photograph crops or the

@@ -102,7 +102,7 @@ def test_cycles_match_rtl_on_malformed_frames():
     # up in start order.
     pytest.param(4, {}, ["camera", "noise"], 1.0, 1.0, marks=pytest.mark.slow),
     (4, {"engines": 2, **DENSE}, ["noise", "dots"], 0.7, 0.05),
-    (8, {}, ["camera", "noise"], 1.0, 1.0),
+    pytest.param(8, {}, ["camera", "noise"], 1.0, 1.0, marks=pytest.mark.slow),
     (8, {"engines": 2, **DENSE}, ["noise", "dots"], 0.7, 0.05),
     pytest.param(8, DENSE, ["dots"], 0.5, 0.3, marks=pytest.mark.slow),
 ], ids=["2-free", "2-engines2-both", "4-free", "4-engines2-both", "8-free", "8-engines2-both",
