@@ -71,7 +71,8 @@ CONFIGS = {
     "lanes4": {"pixels_per_clock": 4},
     "lanes8": {"pixels_per_clock": 8},
     # Icarus evaluates the wide cores' LUT-RAM patch rings slowly (a 64 x 64 frame at eight
-    # lanes with eight engines took 9 minutes there): two engines, which also drop.
+    # lanes with eight engines took 9 minutes there): two engines, which also drop; eight
+    # lanes (about 6 minutes even so) is a slow case.
     "lanes4-engines2": {"pixels_per_clock": 4, "engines": 2},
     "lanes8-engines2": {"pixels_per_clock": 8, "engines": 2},
     # A pyramid: every level's records in the model's order, the level footers.
