@@ -77,11 +77,14 @@ async def drive(ctx, dut, beats, footers, valid=lambda c: True, ready=lambda c: 
     return out
 
 
+# amaranth.sim compiles a memory write as one Python expression per bit of the word: the raw
+# line buffer of 54 rows at eight lanes (3,456 bits) nests deeper than Python's default limit of
+# 1,000 allows the compiler. Raised on import, not inside a test (Hypothesis, which drives
+# ``simulate`` in tb/test_stream_fuzz.py, refuses a limit changed during a test).
+sys.setrecursionlimit(max(sys.getrecursionlimit(), 20000))
+
+
 def simulate(top, bench):
-    # amaranth.sim compiles a memory write as one Python expression per bit of the word: the
-    # raw line buffer of 54 rows at eight lanes (3,456 bits) nests deeper than Python's default
-    # limit of 1,000 allows the compiler.
-    sys.setrecursionlimit(max(sys.getrecursionlimit(), 20000))
     sim = Simulator(top)
     sim.add_clock(1e-8)
     sim.add_testbench(bench)
