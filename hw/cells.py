@@ -208,10 +208,10 @@ class Cells(wiring.Component):
         split = slots
         if slots > 1:
             split = (timing(c)["candidate_offset"] % slots) or slots
-        c_cell_b = Signal.like(c_cell, name="c_cell_b")
-        c_cross = Signal(name="c_cross")
-        c_flag_b = Signal(name="c_flag_b")
-        strong_a = strong_b = None
+        if split < slots:
+            c_cell_b = Signal.like(c_cell, name="c_cell_b")
+            c_cross = Signal(name="c_cross")
+            c_flag_b = Signal(name="c_flag_b")
         admitted = Signal(name="admitted")
         adm_band = Signal(c.y_bits, name="adm_band")
         adm_open = Signal(name="adm_open")

@@ -76,6 +76,26 @@ def _pack(pixels):
     return int.from_bytes(np.asarray(pixels, np.uint8).tobytes(), "little")
 
 
+
+def _collect(ctx, dut, cycle, outputs):
+    """After a clock edge: append the engine's result ``(cycle, bytes, o_bin)`` if it has one."""
+    if ctx.get(dut.o_valid):
+        outputs.append((cycle, ctx.get(dut.descriptor).to_bytes(PAIRS // 8, "little"),
+                        ctx.get(dut.o_bin)))
+
+
+def _simulate(dut, bench):
+    sim = Simulator(dut)
+    sim.add_clock(1e-6)
+    sim.add_testbench(bench)
+    sim.run()
+
+
+def _pack_beats(band, lanes):
+    """The band's columns as beats of ``lanes`` packed columns, lane 0 in the low bits."""
+    return [sum(_pack(band[:, b * lanes + j]) << (j * 8 * SIDE) for j in range(lanes))
+            for b in range(band.shape[1] // lanes)]
+
 def _bins(bins, rng, count):
     """Bins to start: the quadrant starts, 1, B - 1, odd ones, then random ones."""
     first = [0, bins // 4, bins // 2, 3 * bins // 4, 1, bins - 1, bins // 4 + 1,
@@ -126,15 +146,10 @@ def _run(bins, band, wanted, rng, gap=0.0, delay=0.0, spurious=0.3):
                 col += 1
             await ctx.tick()
             cycle += 1
-            if ctx.get(dut.o_valid):
-                outputs.append((cycle, ctx.get(dut.descriptor).to_bytes(PAIRS // 8, "little"),
-                                ctx.get(dut.o_bin)))
+            _collect(ctx, dut, cycle, outputs)
             assert cycle < 400 * (len(wanted) + 2) + 2 * w, "the engine stopped"
 
-    sim = Simulator(dut)
-    sim.add_clock(1e-6)
-    sim.add_testbench(bench)
-    sim.run()
+    _simulate(dut, bench)
     return dut, starts, outputs, col_cycles, falls
 
 
@@ -326,8 +341,7 @@ def _run_lanes(bins, lanes, band, wanted, rng, gap=0.0, delay=0.0, spurious=0.3,
     w = band.shape[1]
     assert w % lanes == 0
     beats = w // lanes
-    packed = [sum(_pack(band[:, b * lanes + j]) << (j * 8 * SIDE) for j in range(lanes))
-              for b in range(beats)]
+    packed = _pack_beats(band, lanes)
     starts, outputs, col_cycles, falls, trace = [], [], [], [], []
 
     async def bench(ctx):
@@ -374,15 +388,10 @@ def _run_lanes(bins, lanes, band, wanted, rng, gap=0.0, delay=0.0, spurious=0.3,
                 beat += 1
             await ctx.tick()
             cycle += 1
-            if ctx.get(dut.o_valid):
-                outputs.append((cycle, ctx.get(dut.descriptor).to_bytes(PAIRS // 8, "little"),
-                                ctx.get(dut.o_bin)))
+            _collect(ctx, dut, cycle, outputs)
             assert cycle < 400 * (len(wanted) + 2) + 2 * beats, "the engine stopped"
 
-    sim = Simulator(dut)
-    sim.add_clock(1e-6)
-    sim.add_testbench(bench)
-    sim.run()
+    _simulate(dut, bench)
     return dut, starts, outputs, col_cycles, falls, trace
 
 
@@ -558,8 +567,7 @@ def test_lanes_in_order(photos, lanes):
     band = _bands(photos, 600 * lanes * (len(wanted) + 1), rng)
     w = band.shape[1]
     beats = w // lanes
-    packed = [sum(_pack(band[:, b * lanes + j]) << (j * 8 * SIDE) for j in range(lanes))
-              for b in range(beats)]
+    packed = _pack_beats(band, lanes)
     starts, outputs, setups, beatless = [], [], [], []
 
     async def bench(ctx):
@@ -592,15 +600,10 @@ def test_lanes_in_order(photos, lanes):
                 beat += 1
             await ctx.tick()
             cycle += 1
-            if ctx.get(dut.o_valid):
-                outputs.append((cycle, ctx.get(dut.descriptor).to_bytes(PAIRS // 8, "little"),
-                                ctx.get(dut.o_bin)))
+            _collect(ctx, dut, cycle, outputs)
             assert cycle < 2000 * (len(wanted) + 2) + 4 * beats, "the engine stopped"
 
-    sim = Simulator(dut)
-    sim.add_clock(1e-6)
-    sim.add_testbench(bench)
-    sim.run()
+    _simulate(dut, bench)
     assert beatless, "no start came without a beat"
     assert len(outputs) == len(setups) == len(starts) == len(wanted)
     xs = np.array([beat * lanes + lane + R for beat, lane, _ in starts])
